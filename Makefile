@@ -1,0 +1,36 @@
+# `make demo` and `make test` are the whole set-up on a fresh machine: they create .venv and
+# install what drystack needs (Debian packages included) the first time, then run.
+PYTHON ?= python3
+VENV := .venv
+BIN := $(VENV)/bin
+STAMP := $(VENV)/.drystack-installed
+DEMO_OUT ?= out/demo
+
+.PHONY: setup demo test test-all lint bench clean
+
+setup: $(STAMP)
+
+$(STAMP): pyproject.toml scripts/system-deps.sh
+	./scripts/system-deps.sh
+	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev,perception]'
+	touch $(STAMP)
+
+demo: $(STAMP)
+	$(BIN)/drystack wall --generate shale:24 --seed 1 --out $(DEMO_OUT)
+
+test: $(STAMP)
+	$(BIN)/python -m pytest -q -m "not slow"
+
+test-all: $(STAMP)
+	$(BIN)/python -m pytest -q
+
+lint: $(STAMP)
+	$(BIN)/ruff check src tests benchmarks
+	$(BIN)/ruff format --check src tests benchmarks
+
+bench: $(STAMP)
+	$(BIN)/python benchmarks/feasible.py
+
+clean:
+	rm -rf $(VENV) out build dist src/*.egg-info

@@ -1,0 +1,5 @@
+"""Run the drystack command line: ``python -m drystack``."""
+
+from drystack.cli import main
+
+raise SystemExit(main())

@@ -1,0 +1,413 @@
+"""Feasible poses (Algorithm 1, Section 3.2.1): drop a stone on the structure, keep where it stays.
+
+For each position of a grid over a region of the structure's top surface and each of N sampled
+orientations, the stone is released just above the structure, stepped until it has three
+contacts, stopped, and stepped until it is stable; the settled pose is kept when it is within a
+distance (and angle) of the release pose. The structure's saved state is restored before every
+candidate, because a drop disturbs it (DESIGN.md: a stone moves > 1 mm in 21 % of drops at 5
+placed stones).
+
+Beyond the paper, and each a parameter: a rest check (the stone must stay put for a further hold
+time; 33-54 % of "settled" stones were still moving here), a limit on how much the drop may move
+the structure, and an early exit once a stone is far outside the acceptance distance.
+"""
+
+from __future__ import annotations
+
+import time
+from collections import Counter
+from collections.abc import Callable
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from drystack.geometry import Pose, random_rotations, rotation_angle, translation_distance
+from drystack.physics import Contact, World
+from drystack.stones import Stone
+
+
+@dataclass(frozen=True)
+class FeasibleConfig:
+    """Parameters of Algorithm 1, units in the names.
+
+    ``sampler`` chooses the orientations: ``uniform`` on SO(3) (the paper) or ``flat`` (the
+    stone's thinnest extent vertical, a random yaw and a tilt of ``flat_tilt_deg`` s.d.).
+    ``hold_steps = 0`` and ``max_structure_shift_m = inf`` and ``early_exit_factor = inf`` give
+    the paper's test exactly.
+    """
+
+    grid_step_m: float = 0.01
+    orientations_per_position: int = 8
+    sampler: str = "uniform"
+    flat_tilt_deg: float = 10.0
+    clearance_m: float = 0.003
+    min_contacts: int = 3
+    max_drop_steps: int = 240
+    settle_speed_m_s: float = 0.005
+    settle_angular_rad_s: float = 0.05
+    settle_run_steps: int = 10
+    max_settle_steps: int = 480
+    hold_steps: int = 120
+    hold_drift_m: float = 0.002
+    hold_rotation_deg: float = 2.0
+    accept_distance_m: float = 0.03
+    accept_angle_deg: float = 45.0
+    contact_steps: int = 10
+    max_structure_shift_m: float = 0.005
+    early_exit_factor: float = 2.0
+
+    def __post_init__(self):
+        if self.sampler not in SAMPLERS:
+            raise ValueError(
+                f"unknown orientation sampler '{self.sampler}' (choose from {', '.join(SAMPLERS)})"
+            )
+        if self.grid_step_m <= 0 or self.orientations_per_position < 1:
+            raise ValueError(
+                "grid_step_m must be positive and orientations_per_position at least 1"
+            )
+
+
+@dataclass(frozen=True)
+class Region:
+    """An axis-aligned rectangle of the xy plane, m, over which release positions are spread."""
+
+    x_min: float
+    x_max: float
+    y_min: float
+    y_max: float
+
+    def grid(self, step_m: float) -> np.ndarray:
+        """(n, 2) positions on a grid of pitch ``step_m``, centred in the region."""
+        axes = []
+        for lo, hi in ((self.x_min, self.x_max), (self.y_min, self.y_max)):
+            n = int(np.floor((hi - lo) / step_m + 1e-9)) + 1
+            span = (n - 1) * step_m
+            axes.append(lo + 0.5 * ((hi - lo) - span) + step_m * np.arange(n))
+        gx, gy = np.meshgrid(axes[0], axes[1], indexing="ij")
+        return np.stack([gx.ravel(), gy.ravel()], axis=1)
+
+    @property
+    def centre(self) -> np.ndarray:
+        return np.array([0.5 * (self.x_min + self.x_max), 0.5 * (self.y_min + self.y_max)])
+
+
+# ---------------------------------------------------------------------------------------------
+# Orientation samplers: (rng, stone, n) -> n rotations of the stone frame
+
+
+def sample_uniform(
+    rng: np.random.Generator, stone: Stone, n: int, config: FeasibleConfig
+) -> Rotation:
+    """Uniform on SO(3), as in the paper."""
+    return random_rotations(rng, n)
+
+
+def sample_flat(rng: np.random.Generator, stone: Stone, n: int, config: FeasibleConfig) -> Rotation:
+    """Thinnest extent vertical (either way up), random yaw, small random tilt.
+
+    The axes are ranked by extent, not inertia: near-cubes otherwise stand on edge (DESIGN.md).
+    """
+    extent = stone.vertices.max(axis=0) - stone.vertices.min(axis=0)
+    thin = int(np.argmin(extent))
+    up = np.zeros(3)
+    up[thin] = 1.0
+    flips = rng.random(n) < 0.5
+    yaw = rng.uniform(0, 2 * np.pi, n)
+    tilt_axis = rng.uniform(0, 2 * np.pi, n)
+    tilt = np.radians(config.flat_tilt_deg) * np.abs(rng.normal(size=n))
+    base = Rotation.align_vectors([[0, 0, 1]], [up])[0]
+    flip = Rotation.from_rotvec(np.outer(flips * np.pi, [1.0, 0.0, 0.0]))
+    yaw_r = Rotation.from_euler("z", yaw[:, None])
+    tilt_r = Rotation.from_rotvec(
+        np.stack([np.cos(tilt_axis), np.sin(tilt_axis), np.zeros(n)], axis=1) * tilt[:, None]
+    )
+    return tilt_r * yaw_r * flip * base
+
+
+SAMPLERS: dict[str, Callable[[np.random.Generator, Stone, int, FeasibleConfig], Rotation]] = {
+    "uniform": sample_uniform,
+    "flat": sample_flat,
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# One candidate
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What happened to one released candidate. ``reason`` is ``accepted`` or why it was not."""
+
+    reason: str
+    start: Pose
+    pose: Pose
+    steps: int
+    contacts: tuple[Contact, ...] = ()
+    touching: frozenset[int] = frozenset()
+    kinetic_energy_j: float = 0.0
+    structure_shift_m: float = 0.0
+
+    @property
+    def accepted(self) -> bool:
+        return self.reason == "accepted"
+
+
+@dataclass(frozen=True)
+class FeasiblePose:
+    """A stable pose of a stone on the structure (an element of X_F).
+
+    ``pose`` is the settled pose of the stone's CoM frame; ``contacts`` are the contact points
+    gathered over ``contact_steps`` further steps (Section 3.2.2: the support polygon needs them);
+    ``touching`` the bodies it rests on or against; ``index`` the candidate's number in its run,
+    so that it can be replayed exactly.
+    """
+
+    stone_id: str
+    index: int
+    start: Pose
+    pose: Pose
+    contacts: tuple[Contact, ...]
+    touching: frozenset[int]
+    steps: int
+    kinetic_energy_j: float
+    structure_shift_m: float
+
+
+def _moved_far(start: Pose, now: Pose, config: FeasibleConfig, factor: float) -> bool:
+    return translation_distance(start, now) > factor * config.accept_distance_m or rotation_angle(
+        start, now
+    ) > factor * np.radians(config.accept_angle_deg)
+
+
+def _is_slow(world: World, body: int, config: FeasibleConfig) -> bool:
+    v, w = world.velocity(body)
+    return bool(
+        np.linalg.norm(v) < config.settle_speed_m_s
+        and np.linalg.norm(w) < config.settle_angular_rad_s
+    )
+
+
+def drop_and_settle(
+    world: World,
+    body: int,
+    start: Pose,
+    config: FeasibleConfig,
+    structure: dict[int, Pose] | None = None,
+) -> Outcome:
+    """Release ``body`` at ``start`` and run Algorithm 1's test on it (lines 5-19), plus the rest
+    check. Leaves the world in the state the candidate ended in.
+
+    Args:
+        structure: poses of the other placed bodies before the drop, to measure how far the drop
+            moved them.
+    """
+    world.set_pose(body, start)
+    steps = 0
+    ground = world.ground
+
+    def outcome(reason: str, **kw) -> Outcome:
+        return Outcome(reason, start, world.pose(body), steps, **kw)
+
+    # Lines 6-8: fall until three contact points.
+    while len(world.contacts(body)) < config.min_contacts:
+        if steps >= config.max_drop_steps:
+            return outcome("no_contact")
+        world.step()
+        steps += 1
+        if (
+            config.early_exit_factor < np.inf
+            and steps % 8 == 0
+            and _moved_far(start, world.pose(body), config, config.early_exit_factor)
+        ):
+            return outcome("moved")
+    # Lines 9-11: stop it and step once.
+    world.zero_velocity(body)
+    world.step()
+    steps += 1
+    # Lines 12-14: until stable (slow for a run of steps), with a cap.
+    run = 0
+    settle = 0
+    while run < config.settle_run_steps:
+        if settle >= config.max_settle_steps:
+            return outcome("unsettled")
+        world.step()
+        steps += 1
+        settle += 1
+        run = run + 1 if _is_slow(world, body, config) else 0
+        if (
+            config.early_exit_factor < np.inf
+            and settle % 8 == 0
+            and _moved_far(start, world.pose(body), config, config.early_exit_factor)
+        ):
+            return outcome("moved")
+    # Line 15: close enough to where it was released?
+    if _moved_far(start, world.pose(body), config, 1.0):
+        return outcome("moved")
+    # Rest check: it must stay put for the hold time.
+    if config.hold_steps > 0:
+        held = world.pose(body)
+        world.step(config.hold_steps)
+        steps += config.hold_steps
+        now = world.pose(body)
+        if translation_distance(held, now) > config.hold_drift_m or rotation_angle(
+            held, now
+        ) > np.radians(config.hold_rotation_deg):
+            return outcome("not_at_rest")
+        if _moved_far(start, now, config, 1.0):
+            return outcome("moved")
+    # Contacts over a few more steps (Section 3.2.2).
+    contacts: list[Contact] = []
+    for _ in range(config.contact_steps):
+        world.step()
+        steps += 1
+        contacts.extend(world.contacts(body))
+    touching = frozenset(c.other for c in contacts)
+    shift = 0.0
+    if structure:
+        shift = max(translation_distance(p, world.pose(b)) for b, p in structure.items())
+    ke = world.kinetic_energy(body)
+    if shift > config.max_structure_shift_m:
+        return outcome(
+            "disturbed",
+            contacts=tuple(contacts),
+            touching=touching,
+            kinetic_energy_j=ke,
+            structure_shift_m=shift,
+        )
+    if not touching or touching == {ground} and structure:
+        pass  # resting on the ground beside a structure is a target question, left to the planner
+    return outcome(
+        "accepted",
+        contacts=tuple(contacts),
+        touching=touching,
+        kinetic_energy_j=ke,
+        structure_shift_m=shift,
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+# A whole run of Algorithm 1
+
+
+@dataclass
+class FeasibleRun:
+    """The result of Algorithm 1 for one stone: the feasible set X_F and how the rest failed."""
+
+    stone_id: str
+    poses: list[FeasiblePose]
+    starts: list[Pose]
+    reasons: Counter = field(default_factory=Counter)
+    steps: int = 0
+    seconds: float = 0.0
+
+    @property
+    def tried(self) -> int:
+        return len(self.starts)
+
+    @property
+    def acceptance(self) -> float:
+        return len(self.poses) / self.tried if self.tried else 0.0
+
+
+def release_poses(
+    world: World, stone: Stone, region: Region, config: FeasibleConfig, rng: np.random.Generator
+) -> list[Pose]:
+    """Line 1 of Algorithm 1 and the orientations: a release pose per grid position and sample.
+
+    The height puts the rotated stone ``clearance_m`` above the structure where they are
+    closest: for points spread over the stone's surface, the structure's height under each
+    point (a vertical ray) less the point's height below the CoM; the largest of these plus the
+    clearance. The stone then meets the structure after a short fall, wherever the structure is
+    uneven, instead of dropping onto its highest point. Must be called with the stone parked.
+    """
+    grid = region.grid(config.grid_step_m)
+    n = config.orientations_per_position
+    rotations = SAMPLERS[config.sampler](rng, stone, len(grid) * n, config)
+    points = _surface_probe(stone)
+    starts = []
+    for k in range(len(grid) * n):
+        xy = grid[k // n]
+        rot = rotations[k]
+        local = rot.apply(points)
+        below = world.heights(xy + local[:, :2])
+        z = float(np.max(below - local[:, 2])) + config.clearance_m
+        starts.append(Pose.from_rotation([xy[0], xy[1], z], rot))
+    return starts
+
+
+def _surface_probe(stone: Stone, count: int = 384) -> np.ndarray:
+    """About ``count`` points of the stone's surface (hull vertices first), stone frame."""
+    hull = np.vstack(stone.parts)
+    step = max(1, len(stone.vertices) // max(1, count - len(hull)))
+    return np.vstack([hull, stone.vertices[::step]])
+
+
+def feasible_poses(
+    world: World,
+    stone: Stone,
+    region: Region,
+    config: FeasibleConfig = FeasibleConfig(),
+    rng: np.random.Generator | None = None,
+    progress: Callable[[int, int], None] | None = None,
+) -> FeasibleRun:
+    """Algorithm 1: the feasible poses of ``stone`` over ``region`` of the current structure.
+
+    The structure is every stone placed in ``world``; it is restored after each candidate and
+    left as it was. The stone must not be placed already. Same world, same rng state, same
+    result, bit for bit.
+    """
+    rng = rng if rng is not None else np.random.default_rng(0)
+    t0 = time.perf_counter()
+    body = world.body(stone)
+    if not world.is_parked(body):
+        world.park(body)
+    structure = {b: world.pose(b) for b in world.placed() if b != body}
+    starts = release_poses(world, stone, region, config, rng)
+    state = world.save_state()
+    run = FeasibleRun(stone.id, [], starts)
+    try:
+        for i, start in enumerate(starts):
+            world.restore_state(state)
+            world.set_static(body, False)
+            out = drop_and_settle(world, body, start, config, structure)
+            run.steps += out.steps
+            run.reasons[out.reason] += 1
+            if out.accepted:
+                run.poses.append(
+                    FeasiblePose(
+                        stone.id,
+                        i,
+                        start,
+                        out.pose,
+                        out.contacts,
+                        out.touching,
+                        out.steps,
+                        out.kinetic_energy_j,
+                        out.structure_shift_m,
+                    )
+                )
+            if progress is not None:
+                progress(i + 1, len(starts))
+        world.restore_state(state)
+        world.set_static(body, True)
+    finally:
+        world.remove_state(state)
+    run.seconds = time.perf_counter() - t0
+    return run
+
+
+def place(
+    world: World, stone: Stone, pose: FeasiblePose, config: FeasibleConfig = FeasibleConfig()
+) -> Outcome:
+    """Put ``stone`` into the structure at a feasible pose by replaying its drop.
+
+    The replay starts from the same structure state as the run that found it, so it ends in the
+    same pose, bit for bit; the stone then stays dynamic in the structure, as in the paper.
+    """
+    body = world.body(stone)
+    if not world.is_parked(body):
+        world.park(body)
+    structure = {b: world.pose(b) for b in world.placed() if b != body}
+    world.set_static(body, False)
+    return drop_and_settle(world, body, pose.start, config, structure)

@@ -1,0 +1,335 @@
+"""The physics world: one PyBullet client per :class:`World`, no module-level state.
+
+Facts measured here shape it (DESIGN.md): with ``deterministicOverlappingPairs=1`` PyBullet is
+bit-for-bit repeatable, also after ``restoreState``; ``removeBody`` leaks, so bodies are reused
+(parked out of the way when not in use); mesh files are cached by path inside a client, so
+collision files are named by their content hash; and PyBullet prints from C, so its output is
+kept off the user's terminal.
+"""
+
+from __future__ import annotations
+
+import importlib
+from dataclasses import dataclass
+from pathlib import Path
+from types import ModuleType
+
+import numpy as np
+
+from drystack.fileio import atomic_write_text, cache_dir, quiet_c_stdout
+from drystack.geometry import Pose
+from drystack.stones import Stone
+
+_PB: ModuleType | None = None
+
+
+def pybullet() -> ModuleType:
+    """The pybullet module, imported without its build-time banner."""
+    global _PB
+    if _PB is None:
+        with quiet_c_stdout():
+            _PB = importlib.import_module("pybullet")
+    return _PB
+
+
+@dataclass(frozen=True)
+class PhysicsConfig:
+    """Engine settings.
+
+    PyBullet multiplies two bodies' friction values, so each body gets the square root of its
+    coefficient: two stones of friction 0.7 then meet with 0.7, and in general with the
+    geometric mean of their coefficients. ``ground_friction`` is the ground's coefficient in
+    the same sense.
+    """
+
+    timestep_s: float = 1.0 / 240.0
+    gravity_m_s2: float = 9.81
+    solver_iterations: int = 50
+    ground_friction: float = 0.7
+    restitution: float = 0.0
+    rolling_friction: float = 0.0
+    spinning_friction: float = 0.0
+
+
+@dataclass(frozen=True)
+class Contact:
+    """One contact point of a body with ``other``.
+
+    ``point`` (3,) is on this body, ``point_other`` (3,) on the other, ``normal`` (3,) unit from
+    the other body toward this one, ``distance_m`` negative when penetrating.
+    """
+
+    other: int
+    point: tuple[float, float, float]
+    point_other: tuple[float, float, float]
+    normal: tuple[float, float, float]
+    distance_m: float
+    normal_force_n: float
+
+
+def engine_friction(coefficient: float) -> float:
+    """The per-body value that makes PyBullet's product of two bodies' values their geometric mean."""
+    return float(np.sqrt(coefficient))
+
+
+PARK_ORIGIN_M = np.array([1000.0, 1000.0, 10.0])
+PARK_SPACING_M = 1.0
+
+
+def collision_file(stone: Stone) -> Path:
+    """An OBJ file with one object per convex part; PyBullet loads it as a compound of hulls."""
+    path = cache_dir("collision") / f"{stone.content_hash}.obj"
+    if not path.exists():
+        lines = []
+        offset = 1
+        for k, part in enumerate(stone.parts):
+            from scipy.spatial import ConvexHull
+
+            hull = ConvexHull(part)
+            lines.append(f"o part{k}")
+            lines += [f"v {x:.9f} {y:.9f} {z:.9f}" for x, y, z in part]
+            lines += [f"f {a + offset} {b + offset} {c + offset}" for a, b, c in hull.simplices]
+            offset += len(part)
+        atomic_write_text(path, "\n".join(lines) + "\n")
+    return path
+
+
+class World:
+    """A PyBullet world (DIRECT mode) with a ground plane at z = 0 and stones.
+
+    Use it as a context manager, or call :meth:`close`. Body ids are PyBullet's.
+    """
+
+    def __init__(self, config: PhysicsConfig = PhysicsConfig(), ground: bool = True):
+        pb = pybullet()
+        self.pb = pb
+        self.config = config
+        with quiet_c_stdout():
+            self.client = pb.connect(pb.DIRECT)
+        c = self.client
+        pb.resetSimulation(physicsClientId=c)
+        pb.setPhysicsEngineParameter(
+            fixedTimeStep=config.timestep_s,
+            numSolverIterations=config.solver_iterations,
+            deterministicOverlappingPairs=1,
+            physicsClientId=c,
+        )
+        pb.setGravity(0, 0, -config.gravity_m_s2, physicsClientId=c)
+        self.ground: int | None = None
+        if ground:
+            shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
+            self.ground = pb.createMultiBody(0, shape, physicsClientId=c)
+            pb.changeDynamics(
+                self.ground,
+                -1,
+                lateralFriction=engine_friction(config.ground_friction),
+                restitution=config.restitution,
+                physicsClientId=c,
+            )
+        self._stones: dict[int, Stone] = {}
+        self._body_of: dict[str, int] = {}
+        self._static: dict[int, bool] = {}
+        self._shapes: dict[str, int] = {}
+
+    # -- life cycle -----------------------------------------------------------------------
+
+    def __enter__(self) -> World:
+        return self
+
+    def __exit__(self, *exc) -> None:
+        self.close()
+
+    def close(self) -> None:
+        if self.client is not None and self.client >= 0:
+            try:
+                with quiet_c_stdout():
+                    self.pb.disconnect(physicsClientId=self.client)
+            except Exception:
+                pass
+            self.client = -1
+
+    def __del__(self):
+        self.close()
+
+    # -- bodies ---------------------------------------------------------------------------
+
+    def body(self, stone: Stone) -> int:
+        """The body of ``stone``, created the first time (parked and static) and reused after."""
+        b = self._body_of.get(stone.id)
+        if b is not None:
+            if self._stones[b].content_hash != stone.content_hash:
+                raise ValueError(f"another stone with id '{stone.id}' is already in this world")
+            self._stones[b] = stone  # friction or mass may differ; applied when made dynamic
+            return b
+        pb, c = self.pb, self.client
+        shape = self._shapes.get(stone.content_hash)
+        if shape is None:
+            with quiet_c_stdout():
+                shape = pb.createCollisionShape(
+                    pb.GEOM_MESH, fileName=str(collision_file(stone)), physicsClientId=c
+                )
+            self._shapes[stone.content_hash] = shape
+        park = self._park_pose(len(self._body_of))
+        with quiet_c_stdout():
+            b = pb.createMultiBody(
+                baseMass=0.0,
+                baseCollisionShapeIndex=shape,
+                basePosition=park.position,
+                baseOrientation=park.quat_xyzw,
+                physicsClientId=c,
+            )
+        pb.changeDynamics(
+            b,
+            -1,
+            lateralFriction=engine_friction(stone.friction),
+            restitution=self.config.restitution,
+            rollingFriction=self.config.rolling_friction,
+            spinningFriction=self.config.spinning_friction,
+            activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+            physicsClientId=c,
+        )
+        self._stones[b] = stone
+        self._body_of[stone.id] = b
+        self._static[b] = True
+        return b
+
+    def add_stone(self, stone: Stone, pose: Pose, static: bool = False) -> int:
+        """Put ``stone`` at ``pose`` (its CoM frame in the world), at rest; returns its body."""
+        b = self.body(stone)
+        self.set_static(b, static)
+        self.set_pose(b, pose)
+        return b
+
+    def stone_of(self, body: int) -> Stone:
+        return self._stones[body]
+
+    def body_of(self, stone_id: str) -> int | None:
+        return self._body_of.get(stone_id)
+
+    @property
+    def stone_bodies(self) -> dict[int, Stone]:
+        """Every stone body created in this world (placed or parked)."""
+        return dict(self._stones)
+
+    def is_static(self, body: int) -> bool:
+        return self._static[body]
+
+    def set_static(self, body: int, static: bool) -> None:
+        """Make a stone static (infinite mass) or dynamic with its true mass and inertia."""
+        if self._static.get(body) == static:
+            return
+        stone = self._stones[body]
+        if static:
+            self.pb.changeDynamics(body, -1, mass=0.0, physicsClientId=self.client)
+        else:
+            # Mass and inertia in one call: createMultiBody's inertia is a bounding-box guess.
+            self.pb.changeDynamics(
+                body,
+                -1,
+                mass=stone.mass_kg,
+                localInertiaDiagonal=list(stone.inertia_kg_m2),
+                lateralFriction=engine_friction(stone.friction),
+                physicsClientId=self.client,
+            )
+        self._static[body] = static
+
+    def _park_pose(self, index: int) -> Pose:
+        return Pose.from_arrays(PARK_ORIGIN_M + [PARK_SPACING_M * index, 0.0, 0.0], [0, 0, 0, 1])
+
+    def park(self, body: int) -> None:
+        """Move a stone out of the way (static, far from the origin) so it can be reused later."""
+        index = list(self._body_of.values()).index(body)
+        self.set_static(body, True)
+        self.set_pose(body, self._park_pose(index))
+
+    def is_parked(self, body: int) -> bool:
+        return bool(np.linalg.norm(self.pose(body).p - PARK_ORIGIN_M) < 500.0)
+
+    def placed(self) -> list[int]:
+        """Stone bodies that are in the scene (not parked), in creation order."""
+        return [b for b in self._stones if not self.is_parked(b)]
+
+    # -- state ----------------------------------------------------------------------------
+
+    def set_pose(self, body: int, pose: Pose, zero_velocity: bool = True) -> None:
+        self.pb.resetBasePositionAndOrientation(
+            body, pose.position, pose.quat_xyzw, physicsClientId=self.client
+        )
+        if zero_velocity:
+            self.pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def pose(self, body: int) -> Pose:
+        p, q = self.pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return Pose.from_arrays(p, q)
+
+    def velocity(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """(linear m/s, angular rad/s), each (3,), in the world frame."""
+        v, w = self.pb.getBaseVelocity(body, physicsClientId=self.client)
+        return np.array(v), np.array(w)
+
+    def zero_velocity(self, body: int) -> None:
+        self.pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
+
+    def kinetic_energy(self, body: int) -> float:
+        """Translational plus rotational kinetic energy, J."""
+        stone = self._stones[body]
+        v, w = self.velocity(body)
+        rot = self.pose(body).rotation
+        w_local = rot.inv().apply(w)
+        return float(
+            0.5 * stone.mass_kg * v @ v + 0.5 * np.sum(np.asarray(stone.inertia_kg_m2) * w_local**2)
+        )
+
+    def step(self, n: int = 1) -> None:
+        for _ in range(n):
+            self.pb.stepSimulation(physicsClientId=self.client)
+
+    def save_state(self) -> int:
+        return self.pb.saveState(physicsClientId=self.client)
+
+    def restore_state(self, state: int) -> None:
+        self.pb.restoreState(stateId=state, physicsClientId=self.client)
+
+    def remove_state(self, state: int) -> None:
+        self.pb.removeState(state, physicsClientId=self.client)
+
+    # -- queries --------------------------------------------------------------------------
+
+    def contacts(self, body: int, other: int | None = None) -> list[Contact]:
+        """Contact points of ``body`` (with ``other`` only, if given) after the last step."""
+        kw = {"bodyA": body, "physicsClientId": self.client}
+        if other is not None:
+            kw["bodyB"] = other
+        out = []
+        for cp in self.pb.getContactPoints(**kw):
+            out.append(Contact(cp[2], cp[5], cp[6], cp[7], cp[8], cp[9]))
+        return out
+
+    def touching(self, body: int) -> set[int]:
+        """Bodies in contact with ``body`` (the ground included)."""
+        return {cp[2] for cp in self.pb.getContactPoints(bodyA=body, physicsClientId=self.client)}
+
+    def heights(self, xy: np.ndarray, top_m: float = 5.0) -> np.ndarray:
+        """Height of the first surface hit by a vertical ray down at each (x, y), m; 0 on bare
+        ground (or below it where there is no ground).
+
+        Args:
+            xy: (n, 2) positions.
+        Returns:
+            (n,) heights.
+        """
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        out = np.zeros(len(xy))
+        batch = (
+            self.pb.MAX_RAY_INTERSECTION_BATCH_SIZE
+            if hasattr(self.pb, "MAX_RAY_INTERSECTION_BATCH_SIZE")
+            else 16384
+        )
+        for start in range(0, len(xy), batch):
+            chunk = xy[start : start + batch]
+            src = np.hstack([chunk, np.full((len(chunk), 1), top_m)])
+            dst = np.hstack([chunk, np.full((len(chunk), 1), -1.0)])
+            hits = self.pb.rayTestBatch(src.tolist(), dst.tolist(), physicsClientId=self.client)
+            for k, h in enumerate(hits):
+                out[start + k] = h[3][2] if h[0] >= 0 else 0.0
+        return out

@@ -1,0 +1,114 @@
+import numpy as np
+import pytest
+
+from drystack.feasible import FeasibleConfig, Region, feasible_poses, place
+from drystack.geometry import rotation_angle, translation_distance
+from drystack.physics import World
+
+REGION = Region(-0.01, 0.01, -0.01, 0.01)
+CONFIG = FeasibleConfig(orientations_per_position=4)
+
+
+def test_region_grid_is_centred_and_covers_the_region():
+    g = Region(0.0, 0.1, 0.0, 0.025).grid(0.01)
+    assert g.shape == (11 * 3, 2)
+    assert g[:, 0].min() == pytest.approx(0.0) and g[:, 1].min() == pytest.approx(0.0025)
+    assert len(Region(0, 0.001, 0, 0.001).grid(0.01)) == 1
+
+
+def test_feasible_poses_on_flat_ground_stay_put_for_two_more_seconds(shale_stones):
+    stone = shale_stones[0]
+    with World() as w:
+        run = feasible_poses(w, stone, REGION, CONFIG, np.random.default_rng(1))
+        assert run.tried == 9 * 4
+        assert len(run.poses) >= 5
+        body = w.body(stone)
+        for fp in run.poses[:6]:
+            w.set_static(body, False)
+            w.set_pose(body, fp.pose)
+            w.step(480)
+            after = w.pose(body)
+            assert translation_distance(fp.pose, after) < 0.002
+            assert rotation_angle(fp.pose, after) < np.radians(2)
+            assert fp.touching == frozenset({w.ground})
+            assert len(fp.contacts) >= 3 * CONFIG.contact_steps
+
+
+def test_feasible_poses_are_identical_for_the_same_seed(shale_stones):
+    results = []
+    for _ in range(2):
+        with World() as w:
+            run = feasible_poses(w, shale_stones[1], REGION, CONFIG, np.random.default_rng(7))
+            results.append([(p.index, p.pose, p.steps) for p in run.poses])
+    assert results[0] == results[1]
+    with World() as w:
+        other = feasible_poses(w, shale_stones[1], REGION, CONFIG, np.random.default_rng(8))
+    assert [p.pose for p in other.poses] != [r[1] for r in results[0]]
+
+
+def test_placing_a_feasible_pose_replays_it_exactly_and_the_structure_is_restored(shale_stones):
+    base, top = shale_stones[2], shale_stones[3]
+    with World() as w:
+        w.body(base)
+        w.body(top)
+        first = feasible_poses(
+            w,
+            base,
+            REGION,
+            FeasibleConfig(orientations_per_position=2, sampler="flat"),
+            np.random.default_rng(0),
+        )
+        out = place(
+            w, base, first.poses[0], FeasibleConfig(orientations_per_position=2, sampler="flat")
+        )
+        assert out.accepted and out.pose == first.poses[0].pose
+        base_body = w.body(base)
+        before = w.pose(base_body)
+        x, y = before.position[:2]
+        flat = FeasibleConfig(orientations_per_position=4, sampler="flat")
+        run = feasible_poses(
+            w,
+            top,
+            Region(x - 0.005, x + 0.005, y - 0.005, y + 0.005),
+            flat,
+            np.random.default_rng(3),
+        )
+        # Algorithm 1 leaves the structure as it found it
+        assert w.pose(base_body) == before
+        assert w.is_parked(w.body(top))
+        on_top = [p for p in run.poses if base_body in p.touching]
+        assert on_top, run.reasons
+        assert all(p.pose.position[2] > before.position[2] for p in on_top)
+
+
+def test_the_paper_settings_skip_the_extra_checks(shale_stones):
+    paper = FeasibleConfig(
+        orientations_per_position=4,
+        hold_steps=0,
+        max_structure_shift_m=np.inf,
+        early_exit_factor=np.inf,
+    )
+    with World() as w:
+        run = feasible_poses(w, shale_stones[4], REGION, paper, np.random.default_rng(2))
+    assert "not_at_rest" not in run.reasons and "disturbed" not in run.reasons
+    assert run.tried == sum(run.reasons.values())
+
+
+def test_flat_sampler_accepts_more_than_uniform(shale_stones):
+    rates = {}
+    for sampler in ("uniform", "flat"):
+        with World() as w:
+            run = feasible_poses(
+                w,
+                shale_stones[5],
+                REGION,
+                FeasibleConfig(orientations_per_position=6, sampler=sampler),
+                np.random.default_rng(4),
+            )
+        rates[sampler] = run.acceptance
+    assert rates["flat"] > rates["uniform"]
+
+
+def test_unknown_sampler_is_refused():
+    with pytest.raises(ValueError, match="sampler"):
+        FeasibleConfig(sampler="nope")

@@ -1,0 +1,56 @@
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from drystack.geometry import (
+    Pose,
+    reduce_hull,
+    rotation_angle,
+    support_polygon,
+    translation_distance,
+)
+
+
+def test_pose_inverse_and_multiply_compose_to_identity():
+    a = Pose.from_rotation([0.1, -0.2, 0.3], Rotation.from_euler("xyz", [10, 20, 30], degrees=True))
+    ident = a.multiply(a.inverse())
+    assert translation_distance(ident, Pose()) < 1e-12
+    assert rotation_angle(ident, Pose()) < 1e-9
+
+
+def test_pose_json_round_trip_and_canonical_sign():
+    p = Pose.from_arrays([1, 2, 3], [0, 0, 0, -1])
+    assert p.quat_xyzw[3] == 1.0
+    assert Pose.from_json(p.to_json()) == p
+
+
+def test_support_polygon_of_a_square_has_its_area_and_normal():
+    pts = np.array([[0, 0, 1], [0.1, 0, 1], [0.1, 0.05, 1], [0, 0.05, 1], [0.05, 0.02, 1]], float)
+    poly = support_polygon(pts)
+    assert abs(poly.area - 0.005) < 1e-12
+    assert np.allclose(poly.normal, [0, 0, 1])
+
+
+def test_support_polygon_of_a_tilted_square_keeps_its_area():
+    rot = Rotation.from_euler("x", 30, degrees=True)
+    pts = rot.apply(np.array([[0, 0, 0], [0.1, 0, 0], [0.1, 0.1, 0], [0, 0.1, 0]], float))
+    poly = support_polygon(pts)
+    assert abs(poly.area - 0.01) < 1e-12
+    assert abs(poly.normal @ rot.apply([0, 0, 1]) - 1) < 1e-9
+
+
+def test_support_polygon_degenerate_cases():
+    assert support_polygon(np.zeros((0, 3))) is None
+    assert support_polygon(np.array([[0, 0, 0], [1, 0, 0]], float)).area == 0.0
+    assert support_polygon(np.array([[0, 0, 0], [1, 0, 0], [2, 0, 0]], float)).area == 0.0
+
+
+def test_reduce_hull_stays_within_tolerance():
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(3000, 3)) * [0.05, 0.03, 0.02]
+    kept = reduce_hull(pts, tolerance_m=0.0005)
+    assert len(kept) < 400
+    from scipy.spatial import ConvexHull
+
+    h = ConvexHull(kept)
+    outside = (pts @ h.equations[:, :3].T + h.equations[:, 3]).max(axis=1)
+    assert outside.max() <= 0.0005 + 1e-12

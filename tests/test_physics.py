@@ -1,0 +1,133 @@
+import numpy as np
+import pytest
+import trimesh
+from shapes import u_block
+
+from drystack.geometry import Pose, rotation_angle, translation_distance
+from drystack.physics import World
+from drystack.stones import stone_from_mesh
+
+
+def _settle(world, n=480):
+    world.step(n)
+
+
+def test_box_rests_on_the_ground_at_its_half_height():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    with World() as w:
+        b = w.add_stone(box, Pose((0, 0, 0.03)))
+        _settle(w)
+        z = w.pose(b).position[2]
+        # Bullet's convex margin keeps hull shapes ~1 mm off the ground
+        assert 0.020 <= z < 0.0225
+        assert w.touching(b) == {w.ground}
+        assert w.kinetic_energy(b) < 1e-6
+
+
+def test_concave_stone_rests_on_its_real_shape_not_its_hull():
+    """A small cube dropped into a U channel falls into the groove; on the U's hull it would
+    stop at the channel's top."""
+    u = stone_from_mesh(u_block(width=0.10, height=0.06, wall=0.02, depth=0.06), "u")
+    assert len(u.parts) >= 3
+    cube = stone_from_mesh(trimesh.creation.box([0.03, 0.03, 0.03]), "cube")
+    with World() as w:
+        ub = w.add_stone(u, Pose((0, 0, 0.031)))
+        _settle(w)
+        top = float((w.pose(ub).apply(u.vertices))[:, 2].max())
+        cb = w.add_stone(cube, Pose((w.pose(ub).position[0], w.pose(ub).position[1], top + 0.03)))
+        _settle(w)
+        z = w.pose(cb).position[2]
+        assert z < top - 0.02, (z, top)
+
+
+def test_static_and_dynamic_switch_keeps_true_mass_and_inertia():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    with World() as w:
+        b = w.add_stone(box, Pose((0, 0, 0.2)), static=True)
+        w.step(60)
+        assert w.pose(b).position[2] == pytest.approx(0.2)
+        w.set_static(b, False)
+        info = w.pb.getDynamicsInfo(b, -1, physicsClientId=w.client)
+        assert info[0] == pytest.approx(box.mass_kg)
+        assert np.allclose(info[2], box.inertia_kg_m2)
+        w.step(60)
+        assert w.pose(b).position[2] < 0.19
+
+
+def test_save_and_restore_state_is_exact():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    with World() as w:
+        b = w.add_stone(box, Pose((0, 0, 0.1), (0.1, 0.2, 0.0, 1.0)))
+        s = w.save_state()
+        w.step(100)
+        first = w.pose(b)
+        w.restore_state(s)
+        w.step(100)
+        assert w.pose(b) == first
+
+
+def test_bodies_are_reused_not_recreated():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    with World() as w:
+        b1 = w.add_stone(box, Pose((0, 0, 0.1)))
+        w.park(b1)
+        assert w.is_parked(b1) and w.placed() == []
+        b2 = w.add_stone(box, Pose((0, 0, 0.1)))
+        assert b1 == b2 and w.placed() == [b1]
+        assert w.pb.getNumBodies(physicsClientId=w.client) == 2  # ground and the box
+
+
+def test_heights_see_the_structure_from_above():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    with World() as w:
+        w.add_stone(box, Pose((0, 0, 0.02)), static=True)
+        h = w.heights(np.array([[0.0, 0.0], [0.5, 0.5]]))
+        assert h[0] == pytest.approx(0.04, abs=0.003) and h[1] == pytest.approx(0.0, abs=1e-6)
+
+
+def test_worlds_are_independent_and_silent(capfd):
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    with World() as a, World() as b:
+        ba = a.add_stone(box, Pose((0, 0, 0.1)))
+        bb = b.add_stone(box, Pose((0, 0, 0.3)))
+        a.step(50)
+        assert b.pose(bb).position[2] == pytest.approx(0.3)
+        assert a.pose(ba).position[2] < 0.1
+    out = capfd.readouterr()
+    assert out.out == "" and out.err == ""
+
+
+def test_friction_is_the_coefficient_between_two_stones():
+    """A box on a slope of 30 deg slides when mu < tan(30 deg) = 0.577 and sticks when above."""
+    results = {}
+    for mu in (0.4, 0.8):
+        plank = stone_from_mesh(trimesh.creation.box([0.4, 0.2, 0.02]), "plank").with_physics(
+            friction=mu
+        )
+        box = stone_from_mesh(trimesh.creation.box([0.05, 0.05, 0.05]), "box").with_physics(
+            friction=mu
+        )
+        with World() as w:
+            tilt = Pose.from_arrays(
+                (0, 0, 0.1),
+                trimesh.transformations.quaternion_from_euler(0, np.radians(30), 0)[[1, 2, 3, 0]],
+            )
+            w.add_stone(plank, tilt, static=True)
+            normal = tilt.rotation.apply([0, 0, 1])
+            start = Pose.from_arrays(tilt.p + normal * 0.0365, tilt.quat_xyzw)
+            b = w.add_stone(box, start)
+            w.step(240)
+            results[mu] = translation_distance(start, w.pose(b))
+    assert results[0.4] > 0.05 and results[0.8] < 0.005
+
+
+def test_stone_pose_is_the_centre_of_mass_frame():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    with World() as w:
+        q = (0.0, 0.0, np.sin(0.3), np.cos(0.3))
+        b = w.add_stone(box, Pose((0.1, 0.2, 0.3), q), static=True)
+        p = w.pose(b)
+        assert (
+            translation_distance(p, Pose((0.1, 0.2, 0.3), q)) < 1e-9
+            and rotation_angle(p, Pose((0, 0, 0), q)) < 1e-6
+        )

@@ -1,0 +1,55 @@
+import hashlib
+
+import numpy as np
+
+from drystack.stonegen import KINDS, PAPER_EXTENTS_M, PAPER_MASS_KG, generate_mesh, write_stone_set
+from drystack.stones import load_stone_set, stone_from_mesh
+
+
+def _digests(folder):
+    return {p.name: hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(folder.iterdir())}
+
+
+def test_generator_is_byte_for_byte_deterministic(tmp_path):
+    a = write_stone_set(tmp_path / "a", "shale", 4, seed=5)
+    b = write_stone_set(tmp_path / "b", "shale", 4, seed=5)
+    c = write_stone_set(tmp_path / "c", "shale", 4, seed=6)
+    assert _digests(a) == _digests(b)
+    da, dc = _digests(a), _digests(c)
+    assert da["shale-000.obj"] != dc["shale-000.obj"]
+
+
+def test_stone_i_does_not_depend_on_the_count(tmp_path):
+    a = write_stone_set(tmp_path / "a", "block", 2, seed=1)
+    b = write_stone_set(tmp_path / "b", "block", 3, seed=1)
+    assert (a / "block-001.obj").read_bytes() == (b / "block-001.obj").read_bytes()
+
+
+def test_written_set_loads_with_its_manifest(tmp_path):
+    out = write_stone_set(tmp_path / "s", "cobble", 3, seed=2, friction=0.5)
+    stones = load_stone_set(out)
+    assert [s.id for s in stones] == ["cobble-000", "cobble-001", "cobble-002"]
+    assert all(s.friction == 0.5 and s.watertight for s in stones)
+
+
+def test_shale_statistics_match_the_paper():
+    """Over 200 stones, every mean lies within the paper's mean +- 1 s.d. and the spreads are
+    of the paper's size (within a factor of two)."""
+    stones = [stone_from_mesh(generate_mesh("shale", 2019, i), f"s{i}") for i in range(200)]
+    ext = np.array([s.extents_m for s in stones])
+    mass = np.array([s.mass_kg for s in stones])
+    for k, (mean, sd) in enumerate(PAPER_EXTENTS_M):
+        assert abs(ext[:, k].mean() - mean) < sd, (k, ext[:, k].mean())
+        assert 0.5 * sd < ext[:, k].std() < 2 * sd
+    assert abs(mass.mean() - PAPER_MASS_KG[0]) < PAPER_MASS_KG[1]
+    assert 0.5 * PAPER_MASS_KG[1] < mass.std() < 2 * PAPER_MASS_KG[1]
+    # mostly flat-bedded slabs: thickness clearly below width
+    assert np.median(ext[:, 2] / ext[:, 1]) < 0.8
+
+
+def test_every_kind_gives_closed_stones_of_stone_size():
+    for kind in KINDS:
+        for i in range(3):
+            m = generate_mesh(kind, 0, i)
+            assert m.is_watertight
+            assert 0.02 < max(m.extents) < 0.15
