@@ -300,6 +300,11 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument("--sampler", choices=("uniform", "flat"), default="uniform")
     feas.add_argument("--json", action="store_true")
     feas.set_defaults(func=cmd_feasible)
+
+    # Commands that live with their subsystem register themselves.
+    from drystack.perception.commands import register as register_perception
+
+    register_perception(sub)
     return parser
 
 
