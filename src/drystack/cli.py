@@ -301,10 +301,14 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument("--json", action="store_true")
     feas.set_defaults(func=cmd_feasible)
 
+    bench = sub.add_parser("bench", help="experiments: write tables, CSV files and plots")
+    bench_sub = bench.add_subparsers(dest="bench_command", metavar="EXPERIMENT")
+    bench_sub.required = True
+
     # Commands that live with their subsystem register themselves.
     from drystack.perception.commands import register as register_perception
 
-    register_perception(sub)
+    register_perception(sub, bench_sub)
     return parser
 
 

@@ -3,5 +3,6 @@
 from __future__ import annotations
 
 
-def register(subparsers) -> None:
-    """Add this subsystem's commands to the ``drystack`` parser."""
+def register(subparsers, bench_subparsers) -> None:
+    """Add this subsystem's commands to the ``drystack`` parser: top-level ones to
+    ``subparsers``, experiments to ``bench_subparsers`` (``drystack bench ...``)."""
