@@ -65,3 +65,25 @@ def test_python_m_drystack_runs():
         [sys.executable, "-m", "drystack", "--version"], capture_output=True, text=True, check=True
     )
     assert r.stdout.startswith("drystack ")
+
+
+def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, capsys):
+    out = tmp_path / "wall"
+    args = ["wall", "--generate", "shale:6", "--seed", "2", "--length", "0.2", "--courses", "1"]
+    assert main([*args, "--orientations", "2", "--max-trials", "2", "--out", str(out)]) == 0
+    for name in ("plan.json", "wall.png", "wall.glb"):
+        assert (out / name).stat().st_size > 0
+    assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert (out / "wall.glb").read_bytes()[:4] == b"glTF"
+    assert "course" in capsys.readouterr().out
+    assert main(["verify", str(out / "plan.json"), "--seconds", "1", "--json"]) == 0
+    report = json.loads(capsys.readouterr().out)
+    assert report["verify"]["passed"] and len(report["verify"]["stones"]) >= 2
+
+
+def test_verify_of_a_corrupt_plan_is_a_one_line_error(tmp_path, capsys):
+    bad = tmp_path / "plan.json"
+    bad.write_text("{ nope")
+    assert main(["verify", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "plan.json" in err and "Traceback" not in err

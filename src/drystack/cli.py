@@ -218,6 +218,173 @@ def cmd_feasible(args) -> int:
 
 
 # ---------------------------------------------------------------------------------------------
+# drystack wall / verify
+
+
+def _plan_items(plan):
+    from drystack.render import Placed
+
+    return [Placed(plan.stones[s.stone], s.pose, s.course) for s in plan.steps]
+
+
+def write_outputs(plan, out: Path, name: str, gif: bool) -> dict[str, Path]:
+    """plan.json, <name>.png, <name>.glb (and <name>.gif) in ``out``."""
+    from drystack.export import export_glb
+    from drystack.plan import save_plan
+    from drystack.render import render_gif, render_png
+
+    items = _plan_items(plan)
+    paths = {"plan": save_plan(plan, out / "plan.json")}
+    m = plan.metrics
+    title = f"{name}: {len(plan.steps)} stones, courses {m.get('stones_per_course', '')}, height {m.get('height_m', 0) * 100:.1f} cm"
+    with progress_bar(f"drawing {name}.png", 1) as update:
+        render_png(items, out / f"{name}.png", title)
+        update(1, 1)
+    paths["png"] = out / f"{name}.png"
+    paths["glb"] = export_glb(items, out / f"{name}.glb")
+    if gif:
+        with progress_bar(f"drawing {name}.gif", 1) as update:
+            paths["gif"] = render_gif(items, out / f"{name}.gif", name)
+            update(1, 1)
+    return paths
+
+
+def _stage_stones(stones, out: Path):
+    """Write the stones' CoM-frame meshes beside the plan and reload them from there, so that
+    planning and every later rebuild from the plan file see identical stones."""
+    import trimesh
+
+    from drystack.plan import write_stone_meshes
+    from drystack.stones import stone_in_own_frame
+
+    written = write_stone_meshes(stones, out)
+    staged = []
+    for s in stones:
+        mesh = trimesh.load(out / written[s.id][0], force="mesh", process=False)
+        staged.append(
+            stone_in_own_frame(
+                mesh,
+                s.id,
+                mass_kg=s.mass_kg,
+                inertia_kg_m2=s.inertia_kg_m2,
+                friction=s.friction,
+                source=s.source,
+            )
+        )
+    return staged
+
+
+def cmd_wall(args) -> int:
+    from drystack.feasible import FeasibleConfig
+    from drystack.planner import PlannerConfig, plan_wall
+    from drystack.policies import WALL_POLICIES
+    from drystack.targets import Wall
+
+    out = Path(args.out)
+    try:
+        wall = Wall(length_m=args.length, thickness_m=args.thickness, courses=args.courses)
+    except ValueError as e:
+        raise DrystackError(str(e)) from None
+    stones = load_stones(args)
+    out.mkdir(parents=True, exist_ok=True)
+    stones = _stage_stones(stones, out)
+    config = PlannerConfig(
+        feasible=FeasibleConfig(sampler=args.sampler, orientations_per_position=args.orientations),
+        max_trials=args.max_trials,
+    )
+    policy = WALL_POLICIES[args.policy]()
+    with progress_bar("planning the wall", 1) as update:
+        plan = plan_wall(
+            stones, wall, policy, config, seed=args.seed, progress=lambda d, t, w: update(d, t)
+        )
+    paths = write_outputs(plan, out, "wall", args.gif)
+    m = plan.metrics
+    table = Table(
+        title=f"wall {wall.length_m:g} m x {wall.thickness_m:g} m, {wall.courses} courses, seed {args.seed}"
+    )
+    for col in ("course", "stones", "corners", "mean |X_F|", "mean |X_F5|", "trials"):
+        table.add_column(col, justify="right")
+    for c, steps in enumerate(plan.courses):
+        sizes = [s.filter_sizes for s in steps]
+        table.add_row(
+            str(c + 1),
+            str(len(steps)),
+            str(sum(s.role == "corner" for s in steps)),
+            f"{np.mean([z.get('X_F', 0) for z in sizes]):.0f}" if sizes else "-",
+            f"{np.mean([z.get('X_F5', z.get('X_F', 0)) for z in sizes]):.1f}" if sizes else "-",
+            str(sum(s.trial for s in steps)),
+        )
+    console.print(table)
+    console.print(
+        f"{m['stones_placed']} stones placed, height {m['height_m'] * 100:.1f} cm, "
+        f"{m['candidates']} candidates ({100 * m['feasible'] / max(1, m['candidates']):.0f} % feasible), "
+        f"{m['planning_seconds']:.0f} s planning ({m['seconds_per_stone']:.1f} s per stone)"
+    )
+    for p in paths.values():
+        console.print(f"wrote {p}")
+    return 0
+
+
+def cmd_verify(args) -> int:
+    from drystack.plan import load_plan
+    from drystack.verify import shake, verify
+
+    plan = load_plan(args.plan)
+    if not plan.steps:
+        raise DrystackError(f"{args.plan}: the plan has no steps")
+    report = verify(plan, seconds=args.seconds, tolerance_m=args.tolerance_mm / 1000)
+    shaken = None
+    if args.shake_mm is not None:
+        shaken = shake(
+            plan,
+            amplitude_m=args.shake_mm / 1000,
+            frequency_hz=args.shake_hz,
+            seconds=args.shake_seconds,
+            direction=args.shake_direction,
+            tolerance_m=args.tolerance_mm / 1000,
+        )
+    if args.json:
+        print(
+            json.dumps(
+                {"verify": report.to_json(), "shake": shaken.to_json() if shaken else None},
+                indent=2,
+            )
+        )
+    else:
+        table = Table(
+            title=f"verify {args.plan}: {len(plan.steps)} stones, {args.seconds:g} s standing"
+        )
+        for col in ("stone", "course", "displacement (mm)", "rotation (deg)", "ok"):
+            table.add_column(col, justify="right" if col != "stone" else "left")
+        for s in report.stones:
+            ok = s.displacement_m <= report.tolerance_m
+            table.add_row(
+                s.stone,
+                str(s.course + 1),
+                f"{s.displacement_m * 1000:.2f}",
+                f"{np.degrees(s.rotation_rad):.2f}",
+                "yes" if ok else "[red]NO[/red]",
+            )
+        console.print(table)
+        verdict = "[green]PASSED[/green]" if report.passed else "[red]FAILED[/red]"
+        console.print(
+            f"{verdict}: largest displacement {report.max_displacement_m * 1000:.2f} mm (tolerance {args.tolerance_mm:g} mm)"
+        )
+        if shaken:
+            what = (
+                f"failed after {shaken.failure_time_s:.2f} s ({shaken.first_stone} moved > {args.tolerance_mm:g} mm)"
+                if shaken.failed
+                else f"survived {shaken.seconds:g} s (largest displacement {shaken.max_displacement_m * 1000:.1f} mm)"
+            )
+            console.print(
+                f"shake {shaken.direction} {shaken.amplitude_m * 1000:g} mm at {shaken.frequency_hz:g} Hz "
+                f"(peak {shaken.peak_acceleration_m_s2:.2f} m/s^2): {what}"
+            )
+    ok = report.passed and (shaken is None or not shaken.failed)
+    return 0 if ok else 1
+
+
+# ---------------------------------------------------------------------------------------------
 # The parser
 
 
@@ -300,6 +467,51 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument("--sampler", choices=("uniform", "flat"), default="uniform")
     feas.add_argument("--json", action="store_true")
     feas.set_defaults(func=cmd_feasible)
+
+    wall = sub.add_parser(
+        "wall", help="plan a dry-stacked wall (Algorithms 2-3) and write plan, picture, 3-D file"
+    )
+    add_stone_source(wall)
+    wall.add_argument(
+        "--length", type=_positive_float, default=0.32, help="wall length, m (default 0.32)"
+    )
+    wall.add_argument(
+        "--thickness", type=_positive_float, default=0.07, help="wall thickness, m (default 0.07)"
+    )
+    wall.add_argument(
+        "--courses", type=_positive_int, default=4, help="number of courses (default 4)"
+    )
+    wall.add_argument("--seed", type=int, default=0)
+    wall.add_argument("--policy", choices=("hierarchical", "random"), default="hierarchical")
+    wall.add_argument(
+        "--sampler",
+        choices=("uniform", "flat"),
+        default="flat",
+        help="orientation sampler (the paper: uniform)",
+    )
+    wall.add_argument(
+        "--orientations", type=_positive_int, default=8, help="orientations per release position"
+    )
+    wall.add_argument(
+        "--max-trials",
+        type=_positive_int,
+        default=6,
+        help="stones tried per placement (Algorithm 3)",
+    )
+    wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
+    wall.add_argument("--out", required=True, metavar="DIR")
+    wall.set_defaults(func=cmd_wall)
+
+    ver = sub.add_parser("verify", help="rebuild a plan in a fresh world and check that it stands")
+    ver.add_argument("plan", metavar="PLAN")
+    ver.add_argument("--seconds", type=_positive_float, default=5.0, help="standing time, s")
+    ver.add_argument("--tolerance-mm", type=_positive_float, default=10.0)
+    ver.add_argument("--shake-mm", type=_positive_float, help="also shake the base: amplitude, mm")
+    ver.add_argument("--shake-hz", type=_positive_float, default=2.0)
+    ver.add_argument("--shake-seconds", type=_positive_float, default=5.0)
+    ver.add_argument("--shake-direction", choices=("across", "along"), default="across")
+    ver.add_argument("--json", action="store_true")
+    ver.set_defaults(func=cmd_verify)
 
     bench = sub.add_parser("bench", help="experiments: write tables, CSV files and plots")
     bench_sub = bench.add_subparsers(dest="bench_command", metavar="EXPERIMENT")

@@ -33,8 +33,8 @@ class FeasibleConfig:
 
     ``sampler`` chooses the orientations: ``uniform`` on SO(3) (the paper) or ``flat`` (the
     stone's thinnest extent vertical, a random yaw and a tilt of ``flat_tilt_deg`` s.d.).
-    ``hold_steps = 0`` and ``max_structure_shift_m = inf`` and ``early_exit_factor = inf`` give
-    the paper's test exactly.
+    ``hold_steps = 0``, ``max_structure_shift_m = max_structure_rotation_deg = inf`` and
+    ``early_exit_factor = inf`` give the paper's test exactly.
     """
 
     grid_step_m: float = 0.01
@@ -55,6 +55,7 @@ class FeasibleConfig:
     accept_angle_deg: float = 45.0
     contact_steps: int = 10
     max_structure_shift_m: float = 0.005
+    max_structure_rotation_deg: float = 3.0
     early_exit_factor: float = 2.0
 
     def __post_init__(self):
@@ -204,7 +205,6 @@ def drop_and_settle(
     """
     world.set_pose(body, start)
     steps = 0
-    ground = world.ground
 
     def outcome(reason: str, **kw) -> Outcome:
         return Outcome(reason, start, world.pose(body), steps, **kw)
@@ -263,11 +263,13 @@ def drop_and_settle(
         steps += 1
         contacts.extend(world.contacts(body))
     touching = frozenset(c.other for c in contacts)
-    shift = 0.0
-    if structure:
-        shift = max(translation_distance(p, world.pose(b)) for b, p in structure.items())
+    shift, turn = 0.0, 0.0
+    for b, p in (structure or {}).items():
+        now = world.pose(b)
+        shift = max(shift, translation_distance(p, now))
+        turn = max(turn, rotation_angle(p, now))
     ke = world.kinetic_energy(body)
-    if shift > config.max_structure_shift_m:
+    if shift > config.max_structure_shift_m or turn > np.radians(config.max_structure_rotation_deg):
         return outcome(
             "disturbed",
             contacts=tuple(contacts),
@@ -275,8 +277,6 @@ def drop_and_settle(
             kinetic_energy_j=ke,
             structure_shift_m=shift,
         )
-    if not touching or touching == {ground} and structure:
-        pass  # resting on the ground beside a structure is a target question, left to the planner
     return outcome(
         "accepted",
         contacts=tuple(contacts),
@@ -368,9 +368,13 @@ def feasible_poses(
     run = FeasibleRun(stone.id, [], starts)
     try:
         for i, start in enumerate(starts):
+            # Every candidate, and a later replay by place(), starts the same way: from the saved
+            # state with the stone switched from static to dynamic (the switch itself changes
+            # the engine's state, so it must not be skipped for some candidates).
             world.restore_state(state)
             world.set_static(body, False)
             out = drop_and_settle(world, body, start, config, structure)
+            world.set_static(body, True)
             run.steps += out.steps
             run.reasons[out.reason] += 1
             if out.accepted:
@@ -390,7 +394,6 @@ def feasible_poses(
             if progress is not None:
                 progress(i + 1, len(starts))
         world.restore_state(state)
-        world.set_static(body, True)
     finally:
         world.remove_state(state)
     run.seconds = time.perf_counter() - t0

@@ -165,9 +165,15 @@ class World:
         shape = self._shapes.get(stone.content_hash)
         if shape is None:
             with quiet_c_stdout():
+                # SAT features give face-on-face contacts their full manifold (4 points at
+                # once; without them a box on a box keeps 1 point) and drop the ~1 mm margin gap.
                 shape = pb.createCollisionShape(
-                    pb.GEOM_MESH, fileName=str(collision_file(stone)), physicsClientId=c
+                    pb.GEOM_MESH,
+                    fileName=str(collision_file(stone)),
+                    flags=pb.URDF_INITIALIZE_SAT_FEATURES,
+                    physicsClientId=c,
                 )
+
             self._shapes[stone.content_hash] = shape
         park = self._park_pose(len(self._body_of))
         with quiet_c_stdout():

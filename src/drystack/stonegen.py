@@ -22,7 +22,7 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 from drystack import __version__
 from drystack.errors import DrystackError
 from drystack.fileio import atomic_write_json, atomic_write_text
-from drystack.stones import MANIFEST_FORMAT, MANIFEST_NAME, SHALE_DENSITY_KG_M3
+from drystack.stones import MANIFEST_FORMAT, MANIFEST_NAME, SHALE_DENSITY_KG_M3, obj_text
 
 # The paper's stone statistics (Section 4.1): mean and standard deviation.
 PAPER_EXTENTS_M = ((0.0791, 0.0144), (0.0585, 0.0086), (0.0400, 0.0088))
@@ -189,14 +189,6 @@ def generate_mesh(kind: str, seed: int, index: int) -> trimesh.Trimesh:
     return KINDS[kind](rng)
 
 
-def _obj_text(mesh: trimesh.Trimesh) -> str:
-    # A plain OBJ with fixed precision (0.1 um) keeps files byte-for-byte reproducible.
-    lines = [f"# drystack {__version__} generated stone"]
-    lines += [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in mesh.vertices]
-    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in mesh.faces]
-    return "\n".join(lines) + "\n"
-
-
 def write_stone_set(
     out: str | Path,
     kind: str,
@@ -217,7 +209,11 @@ def write_stone_set(
     entries = []
     for i in range(count):
         sid = f"{kind}-{i:03d}"
-        atomic_write_text(out / f"{sid}.obj", _obj_text(generate_mesh(kind, seed, i)))
+        mesh = generate_mesh(kind, seed, i)
+        atomic_write_text(
+            out / f"{sid}.obj",
+            obj_text(mesh.vertices, mesh.faces, f"drystack {__version__} generated stone"),
+        )
         entries.append(
             {"id": sid, "mesh": f"{sid}.obj", "density": density_kg_m3, "friction": friction}
         )

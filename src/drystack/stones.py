@@ -235,6 +235,19 @@ def is_concave(mesh: trimesh.Trimesh, config: StoneConfig = StoneConfig()) -> bo
     return concavity_depth(mesh) > config.concavity_depth_m
 
 
+def collision_parts(
+    vertices: np.ndarray, faces: np.ndarray, config: StoneConfig = StoneConfig()
+) -> tuple[np.ndarray, ...]:
+    """The convex collision parts of a closed mesh in its own frame: CoACD's when it is concave,
+    else its hull; each reduced to within ``config.hull_tolerance_m``."""
+    local = trimesh.Trimesh(vertices, faces, process=False)
+    if is_concave(local, config):
+        parts = convex_parts(vertices, faces, config.decomposition)
+    else:
+        parts = (np.asarray(local.convex_hull.vertices, dtype=float),)
+    return tuple(reduce_hull(p, config.hull_tolerance_m) for p in parts)
+
+
 def stone_from_mesh(
     mesh: trimesh.Trimesh,
     stone_id: str,
@@ -273,14 +286,9 @@ def stone_from_mesh(
     file_from_stone = np.eye(4)
     file_from_stone[:3, :3] = axes
     file_from_stone[:3, 3] = centre
-    local = trimesh.Trimesh(vertices, faces, process=False)
     if not np.all(np.isfinite(vertices)):
         raise DrystackError(f"{where}: mesh has non-finite coordinates")
-    if is_concave(local, config):
-        parts = convex_parts(vertices, faces, config.decomposition)
-    else:
-        parts = (np.asarray(local.convex_hull.vertices, dtype=float),)
-    parts = tuple(reduce_hull(p, config.hull_tolerance_m) for p in parts)
+    parts = collision_parts(vertices, faces, config)
     return Stone(
         id=stone_id,
         vertices=vertices,
@@ -327,6 +335,53 @@ def load_stone(
         friction=friction,
         scale=scale,
         config=config,
+    )
+
+
+def obj_text(vertices: np.ndarray, faces: np.ndarray, header: str = "") -> str:
+    """A plain OBJ with fixed precision (0.1 um): byte-for-byte reproducible files."""
+    lines = [f"# {header}"] if header else []
+    lines += [f"v {x:.7f} {y:.7f} {z:.7f}" for x, y, z in np.asarray(vertices)]
+    lines += [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in np.asarray(faces)]
+    return "\n".join(lines) + "\n"
+
+
+def stone_in_own_frame(
+    mesh: trimesh.Trimesh,
+    stone_id: str,
+    *,
+    mass_kg: float,
+    inertia_kg_m2,
+    friction: float,
+    source: str | Path | None = None,
+    config: StoneConfig = StoneConfig(),
+) -> Stone:
+    """A stone whose mesh is already in its CoM frame (as a plan file stores it), with the given
+    physics. The collision parts are derived as :func:`stone_from_mesh` derives them.
+
+    Raises:
+        DrystackError: the mesh is open, degenerate, or not centred on its centre of mass.
+    """
+    where = Path(source) if source is not None else Path(f"<{stone_id}>")
+    if not mesh.is_watertight or mesh.volume <= 0:
+        raise DrystackError(f"{where}: the stored stone mesh is not a closed solid")
+    offset = float(np.linalg.norm(mesh.center_mass))
+    if offset > 1e-4:
+        raise DrystackError(
+            f"{where}: the stored stone mesh is not in its centre-of-mass frame (off by {offset * 1000:.2f} mm)"
+        )
+    vertices = np.asarray(mesh.vertices, dtype=float)
+    faces = np.asarray(mesh.faces, dtype=np.int64)
+    parts = collision_parts(vertices, faces, config)
+    return Stone(
+        id=stone_id,
+        vertices=vertices,
+        faces=faces,
+        mass_kg=float(mass_kg),
+        inertia_kg_m2=tuple(float(v) for v in inertia_kg_m2),
+        friction=float(friction),
+        parts=parts,
+        source=str(source) if source is not None else None,
     )
 
 

@@ -1,0 +1,144 @@
+"""Features of a feasible pose against the current structure (Section 3.2.2 of the paper).
+
+Definitions the paper leaves open, closed here (DESIGN.md):
+
+- *Support polygon*: the contact points gathered over the feasible test's last steps (Bullet
+  keeps at most four per body pair, so ten steps are pooled, as in the paper), reduced to 2-D by
+  PCA; its area is the area of their convex hull, its normal ``n`` the direction of least
+  variance (pointing up).
+- *Thrust line* ``v``: the unit vector from the support polygon's centroid to the stone's centre
+  of mass. ``|n . v|`` is 1 when the weight acts straight through the support.
+- *Top surface*: the stone's upward-facing faces (normal within 70 deg of +z) above its centre
+  of mass; its normal is their area-weighted mean normal, its slope that normal's angle to +z.
+  The normal's horizontal part points downhill.
+- *Inward sloping*: the top surface is flat within a tolerance, or slopes down toward the
+  structure's interior (see :func:`slopes_inward`).
+- *Interlocking*: the number of placed stones the stone touches (the ground not counted).
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from drystack.feasible import FeasiblePose
+from drystack.geometry import support_polygon
+from drystack.stones import Stone
+
+TOP_FACE_MAX_TILT_DEG = 70.0
+
+
+@dataclass(frozen=True)
+class Features:
+    """Per-pose features. Units: m, m^2, rad, J.
+
+    ``top_normal`` (3,) and ``support_normal`` (3,) are unit vectors in the world frame;
+    ``left_height_m``/``right_height_m`` are this stone's CoM height minus its left/right
+    course neighbour's (None without a neighbour); ``touching`` the placed bodies it touches.
+    """
+
+    com: tuple[float, float, float]
+    support_area_m2: float
+    support_normal: tuple[float, float, float]
+    support_centroid: tuple[float, float, float]
+    thrust_alignment: float
+    top_normal: tuple[float, float, float]
+    top_slope_rad: float
+    top_height_m: float
+    bottom_height_m: float
+    interlocking: int
+    touches_ground: bool
+    kinetic_energy_j: float
+    distance_to_previous_m: float | None
+    left_height_m: float | None
+    right_height_m: float | None
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
+
+
+def top_surface(stone: Stone, pose) -> tuple[np.ndarray, float]:
+    """(normal (3,), slope rad) of the stone's top surface at ``pose``."""
+    rot = pose.rotation
+    normals = rot.apply(np.array(stone.mesh.face_normals))
+    centres = rot.apply(np.array(stone.mesh.triangles_center))
+    areas = stone.mesh.area_faces
+    up = (normals[:, 2] > np.cos(np.radians(TOP_FACE_MAX_TILT_DEG))) & (centres[:, 2] > 0)
+    if not np.any(up):
+        return np.array([0.0, 0.0, 1.0]), 0.0
+    n = (normals[up] * areas[up, None]).sum(axis=0)
+    n /= np.linalg.norm(n)
+    return n, float(np.arccos(np.clip(n[2], -1.0, 1.0)))
+
+
+def slopes_inward(top_normal, slope_rad: float, inward, flat_tolerance_rad: float) -> bool:
+    """Whether a top surface is flat (slope within the tolerance) or its downhill direction (the
+    normal's horizontal part) points within 90 deg of the ``inward`` direction (2,).
+
+    ``inward`` of zero length means no side is outward: only a flat top passes.
+    """
+    if slope_rad <= flat_tolerance_rad:
+        return True
+    d = np.asarray(inward, dtype=float)
+    if np.linalg.norm(d) < 1e-12:
+        return False
+    return bool(np.asarray(top_normal)[:2] @ d > 0.0)
+
+
+def pose_features(
+    stone: Stone,
+    fp: FeasiblePose,
+    *,
+    ground: int | None,
+    placed_com: dict[int, np.ndarray] | None = None,
+    previous_com: np.ndarray | None = None,
+    left_com: np.ndarray | None = None,
+    right_com: np.ndarray | None = None,
+) -> Features:
+    """The features of a feasible pose.
+
+    Args:
+        ground: the ground's body id (its contacts count for the support, not for interlocking).
+        placed_com: CoM positions of the placed stones, by body (for interlocking).
+        previous_com, left_com, right_com: CoMs of the previously placed stone and of the
+            course neighbours, when there are any.
+    """
+    com = fp.pose.p
+    pts = np.array([c.point for c in fp.contacts]) if fp.contacts else np.zeros((0, 3))
+    poly = support_polygon(pts)
+    if poly is None:
+        area, normal, centroid = 0.0, np.array([0.0, 0.0, 1.0]), com.copy()
+    else:
+        area, centroid = poly.area, poly.centroid
+        normal = poly.normal
+        if poly.area == 0.0 and fp.contacts:  # too few points for a plane: use the contact normals
+            normal = np.mean([c.normal for c in fp.contacts], axis=0)
+            normal = normal / (np.linalg.norm(normal) + 1e-15)
+    v = com - centroid
+    v = v / np.linalg.norm(v) if np.linalg.norm(v) > 1e-12 else np.array([0.0, 0.0, 1.0])
+    top_n, slope = top_surface(stone, fp.pose)
+    world_vertices = fp.pose.apply(np.vstack(stone.parts))
+    others = {b for b in fp.touching if b != ground}
+    if placed_com is not None:
+        others &= set(placed_com)
+    return Features(
+        com=tuple(float(x) for x in com),
+        support_area_m2=float(area),
+        support_normal=tuple(float(x) for x in normal),
+        support_centroid=tuple(float(x) for x in centroid),
+        thrust_alignment=float(abs(normal @ v)),
+        top_normal=tuple(float(x) for x in top_n),
+        top_slope_rad=slope,
+        top_height_m=float(world_vertices[:, 2].max()),
+        bottom_height_m=float(world_vertices[:, 2].min()),
+        interlocking=len(others),
+        touches_ground=ground is not None and ground in fp.touching,
+        kinetic_energy_j=float(fp.kinetic_energy_j),
+        distance_to_previous_m=None
+        if previous_com is None
+        else float(np.linalg.norm(com - previous_com)),
+        left_height_m=None if left_com is None else float(com[2] - left_com[2]),
+        right_height_m=None if right_com is None else float(com[2] - right_com[2]),
+    )

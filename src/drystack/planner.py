@@ -1,0 +1,314 @@
+"""Planning (Algorithms 2 and 3 of the paper): walls course by course, corners first.
+
+Algorithm 2: for each course, place the two corner stones at the course's extrema, then fill the
+middle of the course until no gap worth filling is left. Algorithm 3, for each placement: draw a
+random remaining stone, generate its feasible poses (Algorithm 1) over the placement's region,
+keep those in the target, filter them (the policy), place one of the survivors; else try another
+stone, up to a maximum number of trials. Placed stones stay dynamic in the structure.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from drystack import __version__
+from drystack.errors import DrystackError
+from drystack.feasible import FeasibleConfig, FeasiblePose, Region, feasible_poses, place
+from drystack.features import pose_features, slopes_inward
+from drystack.geometry import rotation_angle, translation_distance
+from drystack.physics import PhysicsConfig, World
+from drystack.plan import Plan, Step
+from drystack.policies import Candidate, PlacementContext, Policy, WallFilter
+from drystack.stones import Stone
+from drystack.targets import PlacedStone, Wall
+
+Progress = Callable[[int, int, str], None]
+
+
+@dataclass(frozen=True)
+class PlannerConfig:
+    """Planner settings. ``max_trials`` is Algorithm 3's maximum number of stones tried per
+    placement; ``flat_tolerance_deg`` the top slope below which a top counts as flat (inward)."""
+
+    feasible: FeasibleConfig = field(default_factory=lambda: FeasibleConfig(sampler="flat"))
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    max_trials: int = 6
+    flat_tolerance_deg: float = 5.0
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+@dataclass
+class PlacementRecord:
+    """What one call of Algorithm 3 did: per trial, the stone, candidates, feasible, in-target
+    and filter set sizes."""
+
+    course: int
+    role: str
+    trials: list[dict] = field(default_factory=list)
+    step: Step | None = None
+
+
+class WallPlanner:
+    """Plans a :class:`~drystack.targets.Wall` from a stone set (Algorithm 2)."""
+
+    def __init__(
+        self,
+        stones: list[Stone],
+        wall: Wall,
+        policy: Policy | None = None,
+        config: PlannerConfig = PlannerConfig(),
+        seed: int = 0,
+        progress: Progress | None = None,
+    ):
+        if len(stones) < 2 * wall.courses:
+            raise DrystackError(
+                f"too few stones: {len(stones)} for a {wall.courses}-course wall (each course needs at least its two corner stones)"
+            )
+        ids = [s.id for s in stones]
+        if len(set(ids)) != len(ids):
+            raise DrystackError("two stones share an id; stone ids must be unique")
+        self.stones = list(stones)
+        self.wall = wall
+        self.policy = policy or WallFilter()
+        self.config = config
+        self.seed = seed
+        self.progress = progress
+        self.rng = np.random.default_rng(seed)
+        self.records: list[PlacementRecord] = []
+
+    # -- Algorithm 2 --------------------------------------------------------------------------
+
+    def plan(self) -> Plan:
+        t0 = time.perf_counter()
+        wall = self.wall
+        with World(self.config.physics) as world:
+            self.world = world
+            for s in self.stones:  # every body up front, so replays see the same world
+                world.body(s)
+            self.remaining = list(self.stones)
+            self.placed: dict[int, PlacedStone] = {}
+            self.steps: list[Step] = []
+            expected = self._expected_stones()
+            for course in range(wall.courses):
+                for side in ("left", "right"):
+                    self._report(expected, f"course {course + 1}: {side} corner")
+                    self._place(course, "corner", wall.corner_region(side))
+                blocked: list[tuple[float, float]] = []
+                while self.remaining:
+                    gaps = [
+                        g
+                        for g in wall.gaps(self._course(course))
+                        if not any(_overlaps(g, b) for b in blocked)
+                    ]
+                    if not gaps:
+                        break
+                    self._report(expected, f"course {course + 1}: middle")
+                    side = ("left", "right")[len(self._course(course)) % 2]
+                    if self._place(course, "middle", wall.middle_region(gaps[0], side)) is None:
+                        blocked.append(gaps[0])
+
+            self._report(len(self.steps), "done")
+            drift = [
+                (
+                    translation_distance(st.pose, world.pose(world.body_of(st.stone))),
+                    rotation_angle(st.pose, world.pose(world.body_of(st.stone))),
+                )
+                for st in self.steps
+            ]
+            height = max(
+                (
+                    float(world.pose(b).apply(world.stone_of(b).vertices)[:, 2].max())
+                    for b in self.placed
+                ),
+                default=0.0,
+            )
+        seconds = time.perf_counter() - t0
+        per_course = [len(self._course(c)) for c in range(wall.courses)]
+        trials = [t for r in self.records for t in r.trials]
+        metrics = {
+            "stones_per_course": per_course,
+            "stones_placed": len(self.steps),
+            "height_m": height,
+            "planning_seconds": seconds,
+            "seconds_per_stone": seconds / max(1, len(self.steps)),
+            "placements_attempted": len(self.records),
+            "placements_failed": sum(r.step is None for r in self.records),
+            "trials": len(trials),
+            "candidates": sum(t["candidates"] for t in trials),
+            "feasible": sum(t["feasible"] for t in trials),
+            "in_target": sum(t["in_target"] for t in trials),
+            # how far placed stones moved while the rest of the wall was planned on them
+            "max_settling_m": max((d for d, _ in drift), default=0.0),
+            "max_settling_rad": max((a for _, a in drift), default=0.0),
+            "settling_m": [d for d, _ in drift],
+            # every call of Algorithm 3: per trial, the stone and what became of its candidates
+            "placements": [
+                {
+                    "course": r.course,
+                    "role": r.role,
+                    "placed": r.step.stone if r.step else None,
+                    "trials": r.trials,
+                }
+                for r in self.records
+            ],
+        }
+
+        return Plan(
+            target=wall.to_json(),
+            stones={s.id: s for s in self.stones},
+            steps=list(self.steps),
+            seed=self.seed,
+            parameters={
+                "policy": self.policy.name,
+                "planner": self.config.to_json(),
+                "drystack": __version__,
+            },
+            metrics=metrics,
+            unplaced=[s.id for s in self.remaining],
+        )
+
+    def _expected_stones(self) -> int:
+        mean_len = float(np.mean([s.extents_m[0] for s in self.stones]))
+        per = max(2, int(round(self.wall.length_m / mean_len)))
+        return min(len(self.stones), per * self.wall.courses)
+
+    def _report(self, total: int, what: str) -> None:
+        if self.progress is not None:
+            self.progress(len(self.steps), max(total, len(self.steps)), what)
+
+    def _course(self, course: int) -> list[PlacedStone]:
+        return [p for p in self.placed.values() if p.course == course]
+
+    # -- Algorithm 3 --------------------------------------------------------------------------
+
+    def _place(self, course: int, role: str, region: Region) -> Step | None:
+        record = PlacementRecord(course, role)
+        self.records.append(record)
+        context = PlacementContext(
+            role=role,
+            course=course,
+            corner_heights_m=tuple(p.com[2] for p in self._course(course) if p.role == "corner"),
+        )
+        for trial in range(1, self.config.max_trials + 1):
+            if not self.remaining:
+                break
+            stone = self.remaining[int(self.rng.integers(len(self.remaining)))]
+            run_rng = np.random.default_rng(self.rng.integers(2**63))
+            run = feasible_poses(self.world, stone, region, self.config.feasible, run_rng)
+            candidates = self._candidates(stone, run.poses, course, role)
+            decision = self.policy.choose(candidates, context, self.rng)
+            record.trials.append(
+                {
+                    "stone": stone.id,
+                    "candidates": run.tried,
+                    "feasible": len(run.poses),
+                    "in_target": len(candidates),
+                    "sizes": decision.sizes,
+                    "outcomes": dict(run.reasons),
+                }
+            )
+            if decision.index is None:
+                continue
+            chosen = candidates[decision.index]
+            out = place(self.world, stone, chosen.pose, self.config.feasible)
+            if (
+                out.pose != chosen.pose.pose
+            ):  # the replay is exact; if not, the engine changed under us
+                raise RuntimeError("replaying a feasible pose did not reproduce it")
+            body = self.world.body(stone)
+            self.placed[body] = self._placed_stone(body, stone.id, course, role)
+            self._refresh_placed()
+            self.remaining.remove(stone)
+            step = Step(
+                stone=stone.id,
+                pose=chosen.pose.pose,
+                course=course,
+                role=role,
+                filter_sizes=decision.sizes,
+                features=chosen.features.to_json() | {"inward": chosen.inward},
+                trial=trial,
+                candidates=run.tried,
+            )
+            self.steps.append(step)
+            record.step = step
+            return step
+        return None
+
+    def _candidates(
+        self, stone: Stone, poses: list[FeasiblePose], course: int, role: str
+    ) -> list[Candidate]:
+        hull = np.vstack(stone.parts)
+        placed_com = {b: np.array(p.com) for b, p in self.placed.items()}
+        previous = (
+            np.array(self.placed[self.world.body_of(self.steps[-1].stone)].com)
+            if self.steps
+            else None
+        )
+        course_stones = self._course(course)
+        tol = np.radians(self.config.flat_tolerance_deg)
+        out = []
+        for fp in poses:
+            if not self.wall.admits(
+                fp, fp.pose.apply(hull), course, self.placed, self.world.ground
+            ):
+                continue
+            x = fp.pose.position[0]
+            left = max(
+                (p for p in course_stones if p.com[0] < x), key=lambda p: p.com[0], default=None
+            )
+            right = min(
+                (p for p in course_stones if p.com[0] >= x), key=lambda p: p.com[0], default=None
+            )
+            feats = pose_features(
+                stone,
+                fp,
+                ground=self.world.ground,
+                placed_com=placed_com,
+                previous_com=previous,
+                left_com=None if left is None else np.array(left.com),
+                right_com=None if right is None else np.array(right.com),
+            )
+            inward = slopes_inward(
+                feats.top_normal, feats.top_slope_rad, self.wall.inward(feats.com, role), tol
+            )
+            out.append(Candidate(fp, feats, inward))
+        return out
+
+    def _placed_stone(self, body: int, stone_id: str, course: int, role: str) -> PlacedStone:
+        pose = self.world.pose(body)
+        hull = pose.apply(np.vstack(self.world.stone_of(body).parts))
+        return PlacedStone(
+            body,
+            stone_id,
+            course,
+            role,
+            tuple(pose.position),
+            (float(hull[:, 0].min()), float(hull[:, 0].max())),
+        )
+
+    def _refresh_placed(self) -> None:
+        """Placed stones are dynamic and settle a little under new ones: keep their records current."""
+        for b, p in list(self.placed.items()):
+            self.placed[b] = self._placed_stone(b, p.stone_id, p.course, p.role)
+
+
+def _overlaps(a: tuple[float, float], b: tuple[float, float]) -> bool:
+    return a[0] < b[1] and b[0] < a[1]
+
+
+def plan_wall(
+    stones: list[Stone],
+    wall: Wall = Wall(),
+    policy: Policy | None = None,
+    config: PlannerConfig = PlannerConfig(),
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> Plan:
+    """Plan a wall (Algorithm 2); see :class:`WallPlanner`."""
+    return WallPlanner(stones, wall, policy, config, seed, progress).plan()

@@ -1,0 +1,173 @@
+"""Target structures: where stones may go, course by course (Section 3.1's target T).
+
+A :class:`Wall` runs along +x from ``x0_m`` for ``length_m``, centred on y = 0, ``thickness_m``
+thick, on the ground (z = 0), built in ``courses`` courses. A :class:`Tower` stacks one stone on
+another over a small footprint at the origin.
+"""
+
+from __future__ import annotations
+
+from dataclasses import asdict, dataclass
+
+import numpy as np
+
+from drystack.feasible import FeasiblePose, Region
+
+
+@dataclass(frozen=True)
+class PlacedStone:
+    """A stone in the structure as the planner sees it: its body, course, role, and extent."""
+
+    body: int
+    stone_id: str
+    course: int
+    role: str
+    com: tuple[float, float, float]
+    x_range: tuple[float, float]
+
+
+def supporters(fp: FeasiblePose, min_normal_z: float = 0.5) -> set[int]:
+    """Bodies that hold the stone up: contacts whose normal (from them to it) points up."""
+    return {c.other for c in fp.contacts if c.normal[2] >= min_normal_z}
+
+
+@dataclass(frozen=True)
+class Wall:
+    """A straight dry-stone wall. Lengths in m.
+
+    ``corner_band_m``: how far along the wall from each end a corner stone's CoM is released
+    (from ``corner_inset_m``); ``overhang_m``: how far a stone may stick out of the footprint;
+    ``min_gap_m``: the smallest gap in a course worth filling.
+    """
+
+    length_m: float = 0.32
+    thickness_m: float = 0.07
+    courses: int = 4
+    x0_m: float = 0.0
+    corner_inset_m: float = 0.03
+    corner_band_m: float = 0.02
+    release_half_width_m: float = 0.01
+    overhang_m: float = 0.015
+    min_gap_m: float = 0.05
+    middle_margin_m: float = 0.03
+
+    kind = "wall"
+
+    def __post_init__(self):
+        if self.length_m <= 0 or self.thickness_m <= 0 or self.courses < 1:
+            raise ValueError("a wall needs a positive length and thickness and at least one course")
+
+    def to_json(self) -> dict:
+        return {"type": "wall", **asdict(self)}
+
+    @property
+    def x1_m(self) -> float:
+        return self.x0_m + self.length_m
+
+    @property
+    def centre_x_m(self) -> float:
+        return self.x0_m + 0.5 * self.length_m
+
+    # -- regions (line 1 of Algorithm 1, restricted to the target) --------------------------
+
+    def corner_region(self, side: str) -> Region:
+        """Release positions for the corner stone at one end (``left`` = x0, ``right`` = x1)."""
+        h = self.release_half_width_m
+        if side == "left":
+            lo = self.x0_m + self.corner_inset_m
+        elif side == "right":
+            lo = self.x1_m - self.corner_inset_m - self.corner_band_m
+        else:
+            raise ValueError(side)
+        return Region(lo, lo + self.corner_band_m, -h, h)
+
+    def gaps(self, course_stones: list[PlacedStone]) -> list[tuple[float, float]]:
+        """Free x-intervals of a course, between its stones and the wall's ends, widest first."""
+        spans = sorted(s.x_range for s in course_stones)
+        free, cursor = [], self.x0_m
+        for lo, hi in spans:
+            if lo > cursor:
+                free.append((cursor, lo))
+            cursor = max(cursor, hi)
+        if cursor < self.x1_m:
+            free.append((cursor, self.x1_m))
+        return sorted((g for g in free if g[1] - g[0] >= self.min_gap_m), key=lambda g: g[0] - g[1])
+
+    def middle_region(self, gap: tuple[float, float], side: str = "left") -> Region:
+        """Release positions for a stone filling ``gap``: against the stone on its ``side``, as
+        a mason closes a course from its ends, so that no gap too small to fill is left between
+        stones; a gap too narrow for that is released at its middle."""
+        lo, hi = gap
+        h = self.release_half_width_m
+        if hi - lo < 2 * self.corner_inset_m + self.corner_band_m + self.min_gap_m:
+            mid, half = 0.5 * (lo + hi), max(0.0, 0.5 * (hi - lo) - self.middle_margin_m)
+            return Region(mid - half, mid + half, -h, h)
+        if side == "left":
+            x = lo + self.corner_inset_m
+        elif side == "right":
+            x = hi - self.corner_inset_m - self.corner_band_m
+        else:
+            raise ValueError(side)
+        return Region(x, x + self.corner_band_m, -h, h)
+
+    # -- what counts as in the target ---------------------------------------------------------
+
+    def inward(self, com, role: str) -> np.ndarray:
+        """The direction (2,) of the wall's interior from a stone at ``com``.
+
+        Corner stones look toward the middle of the wall along its length and across its
+        thickness; the others across the thickness only (toward the vertical mid-plane). A stone
+        on the mid-plane has no outward side across it.
+        """
+        x, y = float(com[0]), float(com[1])
+        across = 0.0 if abs(y) < 1e-3 else -np.sign(y)
+        along = np.sign(self.centre_x_m - x) if role == "corner" else 0.0
+        d = np.array([along, across], dtype=float)
+        n = np.linalg.norm(d)
+        return d / n if n > 0 else d
+
+    def admits(
+        self,
+        fp: FeasiblePose,
+        world_hull: np.ndarray,
+        course: int,
+        placed: dict[int, PlacedStone],
+        ground: int | None,
+    ) -> bool:
+        """Whether a feasible pose lies in the target for ``course`` (the CoM in the free space E).
+
+        The stone must stay within the footprint (plus the overhang), rest on the ground in the
+        first course and on stones above it, and never rest on a stone of its own course
+        (that would start the next course).
+        """
+        com = fp.pose.p
+        half = 0.5 * self.thickness_m
+        if abs(com[1]) > half or not (self.x0_m <= com[0] <= self.x1_m):
+            return False
+        lo, hi = world_hull.min(axis=0), world_hull.max(axis=0)
+        o = self.overhang_m
+        if lo[0] < self.x0_m - o or hi[0] > self.x1_m + o or lo[1] < -half - o or hi[1] > half + o:
+            return False
+        below = supporters(fp)
+        if any(placed[b].course >= course for b in below if b in placed):
+            return False
+        if course == 0:
+            return ground is not None and ground in fp.touching
+        return any(b in placed for b in below)
+
+
+@dataclass(frozen=True)
+class Tower:
+    """A vertical tower: each stone on top of the previous one, over a small footprint."""
+
+    footprint_m: float = 0.02
+    max_stones: int = 12
+
+    kind = "tower"
+
+    def to_json(self) -> dict:
+        return {"type": "tower", **asdict(self)}
+
+    def region(self, top_xy) -> Region:
+        h = 0.5 * self.footprint_m
+        return Region(top_xy[0] - h, top_xy[0] + h, top_xy[1] - h, top_xy[1] + h)
