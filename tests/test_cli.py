@@ -87,3 +87,35 @@ def test_verify_of_a_corrupt_plan_is_a_one_line_error(tmp_path, capsys):
     assert main(["verify", str(bad)]) == 2
     err = capsys.readouterr().err.strip()
     assert err.startswith("error:") and "plan.json" in err and "Traceback" not in err
+
+
+def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, capsys):
+    """A folder of block meshes written in millimetres plans with --scale 0.001 (and is refused
+    without it)."""
+    from drystack.stonegen import generate_mesh
+
+    scans = tmp_path / "scans"
+    scans.mkdir()
+    for i in range(6):
+        mesh = generate_mesh("block", 8, i)
+        mesh.apply_scale(1000.0)
+        mesh.export(scans / f"scan{i}.stl")
+    out = tmp_path / "wall"
+    args = [
+        "wall",
+        "--stones",
+        str(scans),
+        "--length",
+        "0.2",
+        "--courses",
+        "1",
+        "--orientations",
+        "2",
+        "--max-trials",
+        "2",
+    ]
+    assert main([*args, "--out", str(out)]) == 2
+    assert "--scale 0.001" in capsys.readouterr().err
+    assert main([*args, "--scale", "0.001", "--out", str(out)]) == 0
+    plan = json.loads((out / "plan.json").read_text())
+    assert len(plan["steps"]) >= 2 and all(s["stone"].startswith("scan") for s in plan["steps"])

@@ -12,6 +12,7 @@ import json
 import sys
 import warnings
 from collections.abc import Iterator
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -275,7 +276,7 @@ def _stage_stones(stones, out: Path):
 
 
 def cmd_wall(args) -> int:
-    from drystack.feasible import FeasibleConfig
+
     from drystack.planner import PlannerConfig, plan_wall
     from drystack.policies import WALL_POLICIES
     from drystack.targets import Wall
@@ -289,7 +290,12 @@ def cmd_wall(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stones = _stage_stones(stones, out)
     config = PlannerConfig(
-        feasible=FeasibleConfig(sampler=args.sampler, orientations_per_position=args.orientations),
+        feasible=replace(
+            PlannerConfig().feasible,
+            sampler=args.sampler,
+            orientations_per_position=args.orientations,
+            flat_yaw_spread_deg=args.yaw_spread,
+        ),
         max_trials=args.max_trials,
     )
     policy = WALL_POLICIES[args.policy]()
@@ -491,6 +497,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wall.add_argument(
         "--orientations", type=_positive_int, default=8, help="orientations per release position"
+    )
+    wall.add_argument(
+        "--yaw-spread",
+        type=float,
+        default=30.0,
+        help="flat sampler: stones within this many degrees of the wall's direction",
     )
     wall.add_argument(
         "--max-trials",

@@ -41,6 +41,8 @@ class FeasibleConfig:
     orientations_per_position: int = 8
     sampler: str = "uniform"
     flat_tilt_deg: float = 10.0
+    flat_yaw_deg: float = 0.0
+    flat_yaw_spread_deg: float = 180.0
     clearance_m: float = 0.003
     min_contacts: int = 3
     max_drop_steps: int = 240
@@ -105,16 +107,25 @@ def sample_uniform(
 
 
 def sample_flat(rng: np.random.Generator, stone: Stone, n: int, config: FeasibleConfig) -> Rotation:
-    """Thinnest extent vertical (either way up), random yaw, small random tilt.
+    """Thinnest extent vertical (either way up), a yaw, and a small random tilt.
 
     The axes are ranked by extent, not inertia: near-cubes otherwise stand on edge (DESIGN.md).
+    The yaw turns the stone's longest axis to ``flat_yaw_deg`` +- ``flat_yaw_spread_deg``
+    (uniform), either way round; a spread of 180 deg is a uniform yaw. A wall lays its stones
+    along its length this way, as masons lay stretchers.
     """
     extent = stone.vertices.max(axis=0) - stone.vertices.min(axis=0)
     thin = int(np.argmin(extent))
     up = np.zeros(3)
     up[thin] = 1.0
     flips = rng.random(n) < 0.5
-    yaw = rng.uniform(0, 2 * np.pi, n)
+    spread = np.radians(min(config.flat_yaw_spread_deg, 180.0))
+    yaw = (
+        np.radians(config.flat_yaw_deg)
+        + rng.uniform(-spread, spread, n)
+        + np.pi * (rng.random(n) < 0.5)
+    )
+
     tilt_axis = rng.uniform(0, 2 * np.pi, n)
     tilt = np.radians(config.flat_tilt_deg) * np.abs(rng.normal(size=n))
     base = Rotation.align_vectors([[0, 0, 1]], [up])[0]
@@ -126,9 +137,39 @@ def sample_flat(rng: np.random.Generator, stone: Stone, n: int, config: Feasible
     return tilt_r * yaw_r * flip * base
 
 
+def resting_orientations(stone: Stone) -> tuple[Rotation, np.ndarray]:
+    """The stone's stable resting orientations on a plane and their probabilities (trimesh's
+    quasi-static analysis of its convex hull about the CoM), most likely first."""
+    import trimesh
+
+    hull = trimesh.convex.convex_hull(np.vstack(stone.parts))
+    transforms, probs = trimesh.poses.compute_stable_poses(
+        hull, center_mass=np.zeros(3), n_samples=1, threshold=0.0
+    )
+    probs = np.asarray(probs, dtype=float)
+    return Rotation.from_matrix(np.asarray(transforms)[:, :3, :3]), probs / probs.sum()
+
+
+def sample_resting(
+    rng: np.random.Generator, stone: Stone, n: int, config: FeasibleConfig
+) -> Rotation:
+    """A resting orientation of the stone's hull (drawn by its probability), then a yaw as in
+    :func:`sample_flat`: the stone arrives on a face it can lie on."""
+    rests, probs = resting_orientations(stone)
+    pick = rng.choice(len(probs), size=n, p=probs)
+    spread = np.radians(min(config.flat_yaw_spread_deg, 180.0))
+    yaw = (
+        np.radians(config.flat_yaw_deg)
+        + rng.uniform(-spread, spread, n)
+        + np.pi * (rng.random(n) < 0.5)
+    )
+    return Rotation.from_euler("z", yaw[:, None]) * rests[pick]
+
+
 SAMPLERS: dict[str, Callable[[np.random.Generator, Stone, int, FeasibleConfig], Rotation]] = {
     "uniform": sample_uniform,
     "flat": sample_flat,
+    "resting": sample_resting,
 }
 
 

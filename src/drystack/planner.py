@@ -32,12 +32,23 @@ Progress = Callable[[int, int, str], None]
 @dataclass(frozen=True)
 class PlannerConfig:
     """Planner settings. ``max_trials`` is Algorithm 3's maximum number of stones tried per
-    placement; ``flat_tolerance_deg`` the top slope below which a top counts as flat (inward)."""
+    placement; ``flat_tolerance_deg`` the top slope below which a top counts as flat (inward).
 
-    feasible: FeasibleConfig = field(default_factory=lambda: FeasibleConfig(sampler="flat"))
+    Beyond the paper, a chosen pose is committed only if the whole structure then stands for
+    ``commit_seconds`` with no stone moving more than ``commit_tolerance_m`` (stones that pass
+    the feasible test can still creep off over seconds); else up to ``max_commits`` poses of the
+    filtered set are tried."""
+
+    feasible: FeasibleConfig = field(
+        default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
+    )
+
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    max_trials: int = 6
+    max_trials: int = 8
     flat_tolerance_deg: float = 5.0
+    commit_seconds: float = 2.0
+    commit_tolerance_m: float = 0.003
+    max_commits: int = 3
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -98,7 +109,11 @@ class WallPlanner:
             for course in range(wall.courses):
                 for side in ("left", "right"):
                     self._report(expected, f"course {course + 1}: {side} corner")
-                    self._place(course, "corner", wall.corner_region(side))
+                    self._place(
+                        course,
+                        "corner",
+                        wall.corner_region(side, self._outermost(course - 1, side)),
+                    )
                 blocked: list[tuple[float, float]] = []
                 while self.remaining:
                     gaps = [
@@ -109,8 +124,15 @@ class WallPlanner:
                     if not gaps:
                         break
                     self._report(expected, f"course {course + 1}: middle")
-                    side = ("left", "right")[len(self._course(course)) % 2]
-                    if self._place(course, "middle", wall.middle_region(gaps[0], side)) is None:
+                    # Close the gap from one end, else from the other, before giving it up.
+                    first = ("left", "right")[len(self._course(course)) % 2]
+                    regions = [
+                        wall.middle_region(gaps[0], s)
+                        for s in (first, "right" if first == "left" else "left")
+                    ]
+                    if all(
+                        self._place(course, "middle", r) is None for r in dict.fromkeys(regions)
+                    ):
                         blocked.append(gaps[0])
 
             self._report(len(self.steps), "done")
@@ -185,6 +207,17 @@ class WallPlanner:
     def _course(self, course: int) -> list[PlacedStone]:
         return [p for p in self.placed.values() if p.course == course]
 
+    def _outermost(self, course: int, side: str) -> PlacedStone | None:
+        """The stone of ``course`` nearest the wall's ``side`` end (None below the first course)."""
+        stones = self._course(course)
+        if course < 0 or not stones:
+            return None
+        return (
+            min(stones, key=lambda p: p.com[0])
+            if side == "left"
+            else max(stones, key=lambda p: p.com[0])
+        )
+
     # -- Algorithm 3 --------------------------------------------------------------------------
 
     def _place(self, course: int, role: str, region: Region) -> Step | None:
@@ -195,50 +228,78 @@ class WallPlanner:
             course=course,
             corner_heights_m=tuple(p.com[2] for p in self._course(course) if p.role == "corner"),
         )
-        for trial in range(1, self.config.max_trials + 1):
-            if not self.remaining:
-                break
-            stone = self.remaining[int(self.rng.integers(len(self.remaining)))]
+        # Line 3 of Algorithm 3: a random stone; each stone is tried at most once per placement.
+        order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
+        for trial, stone in enumerate(order[: self.config.max_trials], start=1):
             run_rng = np.random.default_rng(self.rng.integers(2**63))
             run = feasible_poses(self.world, stone, region, self.config.feasible, run_rng)
             candidates = self._candidates(stone, run.poses, course, role)
             decision = self.policy.choose(candidates, context, self.rng)
-            record.trials.append(
-                {
-                    "stone": stone.id,
-                    "candidates": run.tried,
-                    "feasible": len(run.poses),
-                    "in_target": len(candidates),
-                    "sizes": decision.sizes,
-                    "outcomes": dict(run.reasons),
-                }
-            )
-            if decision.index is None:
-                continue
-            chosen = candidates[decision.index]
-            out = place(self.world, stone, chosen.pose, self.config.feasible)
+            trace = {
+                "stone": stone.id,
+                "candidates": run.tried,
+                "feasible": len(run.poses),
+                "in_target": len(candidates),
+                "sizes": decision.sizes,
+                "outcomes": dict(run.reasons),
+                "unstable": 0,
+            }
+            record.trials.append(trace)
+            pool = list(candidates)
+            for _ in range(self.config.max_commits):
+                if decision.index is None:
+                    break
+                chosen = pool[decision.index]
+                if self._commit(stone, chosen):
+                    body = self.world.body(stone)
+                    self.placed[body] = self._placed_stone(body, stone.id, course, role)
+                    self._refresh_placed()
+                    self.remaining.remove(stone)
+                    step = Step(
+                        stone=stone.id,
+                        pose=chosen.pose.pose,
+                        course=course,
+                        role=role,
+                        filter_sizes=decision.sizes,
+                        features=chosen.features.to_json() | {"inward": chosen.inward},
+                        trial=trial,
+                        candidates=run.tried,
+                    )
+                    self.steps.append(step)
+                    record.step = step
+                    return step
+                # It stood for the rest check but not once the structure had time to move:
+                # choose again among the others.
+                trace["unstable"] += 1
+                pool.pop(decision.index)
+                decision = self.policy.choose(pool, context, self.rng)
+        return None
+
+    def _commit(self, stone: Stone, chosen: Candidate) -> bool:
+        """Place ``stone`` at the chosen pose, let the whole structure stand ``commit_seconds``
+        and keep it there if no placed stone moved more than ``commit_tolerance_m``; otherwise
+        restore the structure as it was and report False."""
+        world = self.world
+        before = world.save_state()
+        try:
+            out = place(world, stone, chosen.pose, self.config.feasible)
             if (
                 out.pose != chosen.pose.pose
             ):  # the replay is exact; if not, the engine changed under us
                 raise RuntimeError("replaying a feasible pose did not reproduce it")
-            body = self.world.body(stone)
-            self.placed[body] = self._placed_stone(body, stone.id, course, role)
-            self._refresh_placed()
-            self.remaining.remove(stone)
-            step = Step(
-                stone=stone.id,
-                pose=chosen.pose.pose,
-                course=course,
-                role=role,
-                filter_sizes=decision.sizes,
-                features=chosen.features.to_json() | {"inward": chosen.inward},
-                trial=trial,
-                candidates=run.tried,
-            )
-            self.steps.append(step)
-            record.step = step
-            return step
-        return None
+            body = world.body(stone)
+            poses = {b: world.pose(b) for b in [*self.placed, body]}
+            world.step(int(round(self.config.commit_seconds / self.config.physics.timestep_s)))
+            if all(
+                translation_distance(p, world.pose(b)) <= self.config.commit_tolerance_m
+                for b, p in poses.items()
+            ):
+                return True
+            world.restore_state(before)
+            world.set_static(body, True)
+            return False
+        finally:
+            world.remove_state(before)
 
     def _candidates(
         self, stone: Stone, poses: list[FeasiblePose], course: int, role: str

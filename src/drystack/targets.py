@@ -45,7 +45,7 @@ class Wall:
     courses: int = 4
     x0_m: float = 0.0
     corner_inset_m: float = 0.03
-    corner_band_m: float = 0.02
+    corner_band_m: float = 0.03
     release_half_width_m: float = 0.01
     overhang_m: float = 0.015
     min_gap_m: float = 0.05
@@ -70,13 +70,23 @@ class Wall:
 
     # -- regions (line 1 of Algorithm 1, restricted to the target) --------------------------
 
-    def corner_region(self, side: str) -> Region:
-        """Release positions for the corner stone at one end (``left`` = x0, ``right`` = x1)."""
+    def corner_region(self, side: str, below: PlacedStone | None = None) -> Region:
+        """Release positions for the corner stone at one end (``left`` = x0, ``right`` = x1).
+
+        Above the first course, the band starts over the CoM of ``below`` (the outermost stone
+        of the course below on that side) and runs inward, so the corner stone bears on that
+        stone and reaches over its joint with the next one, as masons bond corners, instead of
+        stacking a column at the very end (which is a tower, the hardest structure to stack).
+        """
         h = self.release_half_width_m
         if side == "left":
             lo = self.x0_m + self.corner_inset_m
+            if below is not None:
+                lo = max(lo, below.com[0])
         elif side == "right":
             lo = self.x1_m - self.corner_inset_m - self.corner_band_m
+            if below is not None:
+                lo = min(lo, below.com[0] - self.corner_band_m)
         else:
             raise ValueError(side)
         return Region(lo, lo + self.corner_band_m, -h, h)

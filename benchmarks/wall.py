@@ -1,0 +1,121 @@
+"""Benchmark of the wall planner: plan N walls with different seeds (the default wall: 4 courses,
+0.32 m, shale stones), then verify and shake each. Reports walls completed (every course with at
+least 3 stones), stones per course, verify pass rate, shake survival and planning seconds per
+stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls
+already in results/wall-runs/ are not planned again.
+
+    python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+
+import numpy as np
+from common import RESULTS, print_table, write_result
+
+from drystack.fileio import atomic_write_json
+from drystack.plan import load_plan, save_plan
+from drystack.planner import plan_wall
+from drystack.stonegen import generate_mesh
+from drystack.stones import stone_from_mesh
+from drystack.targets import Wall
+from drystack.verify import shake, verify
+
+
+def run_one(seed: int, n_stones: int, shake_mm: float, shake_hz: float) -> dict:
+    folder = RESULTS / "wall-runs" / f"seed-{seed}"
+    done = folder / "result.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    stones = [
+        stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
+    ]
+    plan = plan_wall(stones, Wall(), seed=seed)
+    plan = load_plan(save_plan(plan, folder / "plan.json"))  # verify what the file says
+    ver = verify(plan, seconds=5.0, tolerance_m=0.01)
+    sh = shake(plan, amplitude_m=shake_mm / 1000, frequency_hz=shake_hz, seconds=5.0)
+    per = plan.stones_per_course()
+    result = {
+        "seed": seed,
+        "stones_per_course": per,
+        "complete": len(per) == 4 and min(per) >= 3,
+        "stones": len(plan.steps),
+        "verify_passed": ver.passed,
+        "max_displacement_m": ver.max_displacement_m,
+        "shake_survived": not sh.failed,
+        "shake_failure_s": sh.failure_time_s,
+        "planning_seconds": plan.metrics["planning_seconds"],
+        "seconds_per_stone": plan.metrics["seconds_per_stone"],
+        "candidates": plan.metrics["candidates"],
+    }
+    atomic_write_json(done, result)
+    return result
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--walls", type=int, default=5)
+    ap.add_argument("--stones", type=int, default=24)
+    ap.add_argument("--first-seed", type=int, default=1)
+    ap.add_argument("--shake-mm", type=float, default=2.0)
+    ap.add_argument("--shake-hz", type=float, default=2.0)
+    args = ap.parse_args()
+    results = []
+    for seed in range(args.first_seed, args.first_seed + args.walls):
+        r = run_one(seed, args.stones, args.shake_mm, args.shake_hz)
+        print(
+            f"seed {seed}: courses {r['stones_per_course']}, verify {'pass' if r['verify_passed'] else 'FAIL'}, {r['planning_seconds']:.0f} s",
+            flush=True,
+        )
+        results.append(r)
+    rows = [
+        [
+            r["seed"],
+            " ".join(map(str, r["stones_per_course"])),
+            "yes" if r["complete"] else "no",
+            "pass" if r["verify_passed"] else "FAIL",
+            f"{r['max_displacement_m'] * 1000:.1f}",
+            "yes" if r["shake_survived"] else f"no ({r['shake_failure_s']:.1f} s)",
+            f"{r['planning_seconds']:.0f}",
+            f"{r['seconds_per_stone']:.1f}",
+        ]
+        for r in results
+    ]
+    n = len(results)
+    rows.append(
+        [
+            "all",
+            " ".join(
+                f"{np.mean([r['stones_per_course'][c] if c < len(r['stones_per_course']) else 0 for r in results]):.1f}"
+                for c in range(4)
+            ),
+            f"{sum(r['complete'] for r in results)}/{n}",
+            f"{sum(r['verify_passed'] for r in results)}/{n}",
+            f"{np.median([r['max_displacement_m'] for r in results]) * 1000:.1f}",
+            f"{sum(r['shake_survived'] for r in results)}/{n}",
+            f"{np.mean([r['planning_seconds'] for r in results]):.0f}",
+            f"{np.mean([r['seconds_per_stone'] for r in results]):.1f}",
+        ]
+    )
+    table = print_table(
+        f"Default wall (0.32 m x 0.07 m, 4 courses, {args.stones} shale stones), shake {args.shake_mm:g} mm at {args.shake_hz:g} Hz",
+        [
+            "seed",
+            "stones per course",
+            "complete",
+            "verify",
+            "max disp. (mm)",
+            "shake survived",
+            "planning s",
+            "s / stone",
+        ],
+        rows,
+    )
+    path = write_result("wall", {"walls": results}, table)
+    print(f"\nwrote {path}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,93 @@
+import numpy as np
+
+from drystack.features import Features
+from drystack.policies import Candidate, PlacementContext, RandomPolicy, WallFilter
+
+
+def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True):
+    f = Features(
+        com=(0.0, 0.0, z),
+        support_area_m2=area,
+        support_normal=(0, 0, 1),
+        support_centroid=(0, 0, 0),
+        thrust_alignment=align,
+        top_normal=(0, 0, 1),
+        top_slope_rad=0.0,
+        top_height_m=z + 0.02,
+        bottom_height_m=z - 0.02,
+        interlocking=inter,
+        touches_ground=False,
+        kinetic_energy_j=0.0,
+        distance_to_previous_m=None,
+        left_height_m=None,
+        right_height_m=None,
+    )
+    return Candidate(None, f, inward)
+
+
+RNG = np.random.default_rng(0)
+
+
+def test_filter_1_keeps_only_inward_tops():
+    cs = [cand(inward=False), cand(inward=True), cand(inward=False)]
+    d = WallFilter().choose(cs, PlacementContext("middle"), RNG)
+    assert d.sizes["X_F1"] == 1 and d.index == 1
+
+
+def test_filter_2_keeps_alignment_at_least_the_mean_of_x_f1():
+    # the outward pose's high alignment must not raise the mean: it is out after Filter 1
+    cs = [cand(align=0.99, inward=False), cand(align=0.9), cand(align=0.8), cand(align=0.7)]
+    d = WallFilter().choose(cs, PlacementContext("middle"), RNG)
+    assert d.sizes["X_F2"] == 2  # mean of 0.9, 0.8, 0.7 is 0.8: 0.9 and 0.8 pass
+
+
+def test_filter_3_uses_the_mean_area_of_all_stable_poses():
+    # X_F areas: mean 0.0025; the survivors of Filters 1-2 are compared with it
+    cs = [cand(area=0.007, inward=False), cand(area=0.002), cand(area=0.0005), cand(area=0.0005)]
+    d = WallFilter().choose(cs, PlacementContext("middle"), RNG)
+    assert d.sizes["X_F2"] == 3 and d.sizes["X_F3"] == 0 and d.index is None
+
+
+def test_filter_4_applies_to_middle_stones_only():
+    cs = [cand(z=0.03), cand(z=0.05)]
+    mid = WallFilter().choose(cs, PlacementContext("middle", corner_heights_m=(0.04, 0.04)), RNG)
+    assert mid.sizes["X_F4"] == 1 and mid.index == 0
+    corner = WallFilter().choose(cs, PlacementContext("corner", corner_heights_m=(0.04,)), RNG)
+    assert corner.sizes["X_F4"] == 2
+    no_corners = WallFilter().choose(cs, PlacementContext("middle"), RNG)
+    assert no_corners.sizes["X_F4"] == 2
+
+
+def test_filter_5_keeps_interlocking_at_least_the_mean():
+    cs = [cand(inter=1), cand(inter=2), cand(inter=3)]
+    d = WallFilter().choose(cs, PlacementContext("middle"), RNG)
+    assert d.sizes["X_F5"] == 2 and d.index in (1, 2)
+
+
+def test_sets_shrink_in_order_and_choice_is_seeded():
+    rng = np.random.default_rng(5)
+    cs = [
+        cand(align=a, area=r, inter=i, inward=w)
+        for a, r, i, w in zip(
+            rng.random(40), rng.random(40), rng.integers(0, 4, 40), rng.random(40) < 0.7
+        )
+    ]
+    d1 = WallFilter().choose(cs, PlacementContext("middle"), np.random.default_rng(1))
+    d2 = WallFilter().choose(cs, PlacementContext("middle"), np.random.default_rng(1))
+    sizes = list(d1.sizes.values())
+    assert sizes == sorted(sizes, reverse=True) and list(d1.sizes) == [
+        "X_F",
+        "X_F1",
+        "X_F2",
+        "X_F3",
+        "X_F4",
+        "X_F5",
+    ]
+    assert d1 == d2
+
+
+def test_random_policy_and_empty_sets():
+    assert WallFilter().choose([], PlacementContext("corner"), RNG).index is None
+    assert RandomPolicy().choose([], PlacementContext("corner"), RNG).index is None
+    d = RandomPolicy().choose([cand(), cand()], PlacementContext("middle"), RNG)
+    assert d.index in (0, 1) and d.sizes == {"X_F": 2}
