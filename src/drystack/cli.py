@@ -533,6 +533,9 @@ def build_parser() -> argparse.ArgumentParser:
     from drystack.perception.commands import register as register_perception
 
     register_perception(sub, bench_sub)
+    from drystack.bench.commands import register as register_towers
+
+    register_towers(sub, bench_sub)
     return parser
 
 

@@ -6,12 +6,17 @@ keeps |n . v| >= the mean over X_F1; Filter 3 keeps support areas >= the mean ov
 poses X_F; Filter 4, for a non-corner stone, keeps CoMs lower than the mean CoM height of the
 course's corner stones; Filter 5 keeps interlocking >= the mean over X_F4. A pose is then drawn
 at random from X_F5. The size of every set is recorded.
+
+For towers (Section 4.2.1), :class:`TowerFilter` is the paper's tower filter and
+:class:`CostPolicy` the baselines of Furrer et al.: a single term of their cost (Eq. 3) or the
+weighted sum with the paper's modified last term; :func:`tower_policy` makes one by name.
 """
 
 from __future__ import annotations
 
 from abc import ABC, abstractmethod
-from dataclasses import dataclass
+from collections.abc import Callable
+from dataclasses import asdict, dataclass
 
 import numpy as np
 
@@ -117,3 +122,167 @@ class RandomPolicy(Policy):
 
 
 WALL_POLICIES: dict[str, type[Policy]] = {"hierarchical": WallFilter, "random": RandomPolicy}
+
+
+# ---------------------------------------------------------------------------------------------
+# Towers (Section 4.2.1): the paper's tower filter and the baselines of Furrer et al.
+
+
+class TowerFilter(Policy):
+    """The paper's hierarchical filter for towers (Section 4.2.1): "the filter contains contact
+    polygon area C, distance r, and top surface slope", each against the mean, as the wall
+    filter's are. Filter 1 keeps support areas >= the mean over X_F; Filter 2 keeps distances
+    |r| to the previous stone's CoM <= the mean over X_F1; Filter 3 keeps top slopes <= the mean
+    over X_F2 (a flatter top for the next stone). A pose is then drawn at random from X_F3.
+    """
+
+    name = "proposed"
+
+    def choose(self, candidates, context, rng):
+        idx = np.arange(len(candidates))
+        sizes = {"X_F": len(idx)}
+        if len(idx) == 0:
+            return Decision(None, sizes)
+        f = [c.features for c in candidates]
+        # Filter 1: contact polygon area at least the mean over X_F.
+        area = np.array([x.support_area_m2 for x in f])
+        idx = idx[at_least_mean(area)]
+        sizes["X_F1"] = len(idx)
+        # Filter 2: distance to the previous stone at most the mean over X_F1.
+        dist = -np.array([_distance(f[i]) for i in idx])
+        idx = idx[at_least_mean(dist)]
+        sizes["X_F2"] = len(idx)
+        # Filter 3: top slope at most the mean over X_F2.
+        slope = -np.array([f[i].top_slope_rad for i in idx])
+        idx = idx[at_least_mean(slope)]
+        sizes["X_F3"] = len(idx)
+        return Decision(int(idx[rng.integers(len(idx))]), sizes)
+
+
+def _distance(f: Features) -> float:
+    """|r|: the distance from the previous stone's CoM (m); 0 when there is none."""
+    return 0.0 if f.distance_to_previous_m is None else float(f.distance_to_previous_m)
+
+
+def _inverse(x: float) -> float:
+    return 1.0 / x if x > 0 else np.inf
+
+
+COST_TERMS: dict[str, Callable[[Features], float]] = {
+    # C^-1: contact (support) polygon area, 1/m^2
+    "area": lambda f: _inverse(f.support_area_m2),
+    # E_kin: the stone's kinetic energy at the end of the feasible test, J
+    "kinetic-energy": lambda f: float(f.kinetic_energy_j),
+    # |r|: distance from the previous stone's CoM, m
+    "distance": _distance,
+    # |n . v|: Eq. 3 of the paper as printed (large alignment costs more)
+    "deviation-mult": lambda f: float(f.thrust_alignment),
+    # |n . v|^-1: the paper's modified last term
+    "deviation-div": lambda f: _inverse(f.thrust_alignment),
+}
+"""The single cost terms of Eq. 3 of the paper (Furrer et al.'s cost), by method name."""
+
+WEIGHTED_TERMS = ("area", "kinetic-energy", "distance", "deviation-div")
+"""The terms of the weighted cost, in the order of the weights w1..w4 (Eq. 3, modified)."""
+
+
+class CostPolicy(Policy):
+    """The pose of least cost ``f = sum_k w_k term_k(features)`` (terms from :data:`COST_TERMS`);
+    exact ties are broken at random. An infinite cost (no contact area) ranks last.
+
+    ``local_search``: whether the planner refines the chosen pose by a local search on the same
+    cost through the simulator (Furrer et al.'s gradient descent); the policy only says so.
+    """
+
+    def __init__(self, name: str, weights: dict[str, float], local_search: bool = False) -> None:
+        unknown = set(weights) - set(COST_TERMS)
+        if unknown:
+            raise ValueError(f"unknown cost terms: {', '.join(sorted(unknown))}")
+        self.name = name
+        self.weights = dict(weights)
+        self.local_search = local_search
+
+    def cost(self, features: Features) -> float:
+        total = 0.0
+        for term, w in self.weights.items():
+            if w == 0.0:
+                continue
+            total += w * COST_TERMS[term](features)
+        return float(total)
+
+    def choose(self, candidates, context, rng):
+        sizes = {"X_F": len(candidates)}
+        if not candidates:
+            return Decision(None, sizes)
+        cost = np.array([self.cost(c.features) for c in candidates])
+        best = np.flatnonzero(cost == cost.min())
+        pick = best[0] if len(best) == 1 else best[rng.integers(len(best))]
+        return Decision(int(pick), sizes)
+
+
+@dataclass(frozen=True)
+class CostWeights:
+    """The weights w1..w4 of the weighted cost (Eq. 3 with the paper's modified last term):
+    ``f = w1 C^-1 + w2 E_kin + w3 |r| + w4 |n . v|^-1``, SI units (w1 in m^2, w2 in 1/J, w3 in
+    1/m, w4 dimensionless), so each product is a pure number."""
+
+    area: float
+    kinetic_energy: float
+    distance: float
+    deviation: float
+
+    def as_terms(self) -> dict[str, float]:
+        return dict(
+            zip(WEIGHTED_TERMS, (self.area, self.kinetic_energy, self.distance, self.deviation))
+        )
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+    @staticmethod
+    def from_json(d: dict) -> CostWeights:
+        return CostWeights(
+            *(float(d[k]) for k in ("area", "kinetic_energy", "distance", "deviation"))
+        )
+
+
+TERM_SCALES = CostWeights(area=1e-3, kinetic_energy=1e-5, distance=0.04, deviation=1.0)
+"""Typical sizes of the weighted cost's terms on shale towers (C ~ 10 cm^2, E_kin ~ 1e-5 J,
+|r| ~ 4 cm, |n . v|^-1 ~ 1): the weights ``1 / scale`` (area: ``scale``) make every term about
+1, the starting point of the tuning and the default without tuned weights."""
+
+
+def unit_weights() -> CostWeights:
+    """Weights that bring each term of the weighted cost to about 1 (see :data:`TERM_SCALES`)."""
+    s = TERM_SCALES
+    return CostWeights(s.area, 1.0 / s.kinetic_energy, 1.0 / s.distance, 1.0 / s.deviation)
+
+
+TOWER_METHODS = (
+    "random",
+    "area",
+    "kinetic-energy",
+    "distance",
+    "deviation-mult",
+    "deviation-div",
+    "weighted",
+    "proposed",
+)
+"""The methods of the tower experiment (Fig. 5 and Table 1), in the paper's order."""
+
+
+def tower_policy(
+    method: str, weights: CostWeights | None = None, local_search: bool = True
+) -> Policy:
+    """The policy of a tower method. ``weights`` (for ``weighted``) default to
+    :func:`unit_weights`; ``local_search`` applies to ``weighted`` only, as in Furrer et al."""
+    if method == "random":
+        return RandomPolicy()
+    if method == "proposed":
+        return TowerFilter()
+    if method in COST_TERMS:
+        return CostPolicy(method, {method: 1.0})
+    if method == "weighted":
+        w = weights if weights is not None else unit_weights()
+        return CostPolicy("weighted", w.as_terms(), local_search=local_search)
+    raise ValueError(f"unknown tower method '{method}' (choose from {', '.join(TOWER_METHODS)})")

@@ -168,16 +168,44 @@ class Wall:
 
 @dataclass(frozen=True)
 class Tower:
-    """A vertical tower: each stone on top of the previous one, over a small footprint."""
+    """A vertical tower on the ground at ``(x_m, y_m)``: each stone on top of the previous one.
+
+    ``footprint_m``: the side of the square over which each stone is released, centred on the
+    previous stone's CoM (on the tower's axis for the first stone); ``max_stones``: the height
+    at which planning stops. Lengths in m.
+    """
 
     footprint_m: float = 0.02
     max_stones: int = 12
+    x_m: float = 0.0
+    y_m: float = 0.0
 
     kind = "tower"
+
+    def __post_init__(self):
+        if self.footprint_m < 0 or self.max_stones < 1:
+            raise ValueError("a tower needs a footprint >= 0 and room for at least one stone")
 
     def to_json(self) -> dict:
         return {"type": "tower", **asdict(self)}
 
-    def region(self, top_xy) -> Region:
+    @property
+    def base(self) -> np.ndarray:
+        """The foot of the tower's axis (3,), m: the "previous stone" of the first stone."""
+        return np.array([self.x_m, self.y_m, 0.0])
+
+    def region(self, top_xy=None) -> Region:
+        """Release positions over the previous stone's CoM ``top_xy`` (the axis if None)."""
+        x, y = (self.x_m, self.y_m) if top_xy is None else (float(top_xy[0]), float(top_xy[1]))
         h = 0.5 * self.footprint_m
-        return Region(top_xy[0] - h, top_xy[0] + h, top_xy[1] - h, top_xy[1] + h)
+        return Region(x - h, x + h, y - h, y + h)
+
+    def admits(self, fp: FeasiblePose, top: PlacedStone | None, ground: int | None) -> bool:
+        """Whether a feasible pose continues the tower: the first stone stands on the ground;
+        every other touches the top stone ``top``, not the ground, with its CoM above the top
+        stone's (it rests on top of it, not beside it)."""
+        if top is None:
+            return ground is not None and ground in fp.touching
+        if ground is not None and ground in fp.touching:
+            return False
+        return top.body in fp.touching and fp.pose.p[2] > top.com[2]

@@ -1,0 +1,1 @@
+"""Experiment runners that write CSV/Markdown tables and plots (``drystack bench ...``)."""

@@ -1,0 +1,370 @@
+"""Command-line entries of the towers (``drystack tower``, ``drystack bench towers``)."""
+
+from __future__ import annotations
+
+import argparse
+from pathlib import Path
+
+# drystack.cli imports this module while it builds its parser, so everything of drystack's
+# (cli included) is imported inside the command functions.
+
+DEFAULT_WEIGHTS = Path("results/weighted_weights.json")
+
+
+def _positive_int(text: str) -> int:
+    try:
+        v = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
+    if v < 1:
+        raise argparse.ArgumentTypeError(f"expected at least 1, got {text}")
+    return v
+
+
+def _positive_float(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
+    if not v > 0:
+        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
+    return v
+
+
+def _methods(spec: str) -> list[str]:
+    from drystack.errors import DrystackError
+    from drystack.policies import TOWER_METHODS
+
+    if spec == "all":
+        return list(TOWER_METHODS)
+    methods = [m.strip() for m in spec.split(",") if m.strip()]
+    bad = [m for m in methods if m not in TOWER_METHODS]
+    if bad or not methods:
+        raise DrystackError(
+            f"unknown method '{bad[0] if bad else spec}' (choose from all, {', '.join(TOWER_METHODS)})"
+        )
+    return list(dict.fromkeys(methods))
+
+
+def _tower_setup(args):
+    from dataclasses import replace
+
+    from drystack.errors import DrystackError
+    from drystack.targets import Tower
+    from drystack.towers import TowerConfig
+
+    try:
+        tower = Tower(footprint_m=args.footprint, max_stones=args.max_stones)
+    except ValueError as e:
+        raise DrystackError(str(e)) from None
+    base = TowerConfig()
+    config = replace(
+        base,
+        feasible=replace(base.feasible, orientations_per_position=args.orientations),
+        max_trials=args.max_trials,
+    )
+    return tower, config
+
+
+def _weights_for(args, needed: bool):
+    """The weighted cost's weights: from --weights, or the committed results, or the unit
+    weights (with a warning) when there are none."""
+    import warnings
+
+    from drystack.bench.towers import load_weights
+    from drystack.errors import DrystackWarning
+    from drystack.policies import unit_weights
+
+    if not needed:
+        return None
+    if args.weights:
+        return load_weights(Path(args.weights))
+    if DEFAULT_WEIGHTS.exists():
+        return load_weights(DEFAULT_WEIGHTS)
+    warnings.warn(
+        "no tuned weights (--weights FILE, or results/weighted_weights.json): using unit weights",
+        DrystackWarning,
+        stacklevel=2,
+    )
+    return unit_weights()
+
+
+# ---------------------------------------------------------------------------------------------
+# drystack tower
+
+
+def cmd_tower(args) -> int:
+    import numpy as np
+    from rich.table import Table
+
+    from drystack.cli import _stage_stones, console, load_stones, progress_bar, write_outputs
+    from drystack.policies import tower_policy
+    from drystack.towers import plan_tower
+    from drystack.verify import verify
+
+    out = Path(args.out)
+    tower, config = _tower_setup(args)
+    weights = _weights_for(args, args.method == "weighted")
+    stones = load_stones(args)
+    out.mkdir(parents=True, exist_ok=True)
+    stones = _stage_stones(stones, out)
+    policy = tower_policy(args.method, weights, local_search=not args.no_local_search)
+    with progress_bar(f"planning a tower ({args.method})", tower.max_stones) as update:
+        plan = plan_tower(
+            stones, tower, policy, config, seed=args.seed, progress=lambda d, t, w: update(d, t)
+        )
+    paths = write_outputs(plan, out, "tower", args.gif)
+    from drystack.plan import load_plan
+
+    report = verify(load_plan(paths["plan"]), seconds=5.0, tolerance_m=0.01)
+    m = plan.metrics
+    table = Table(title=f"tower, method {args.method}, seed {args.seed}")
+    for col in (
+        "stone",
+        "id",
+        "trial",
+        "|X_F|",
+        "chosen from",
+        "area (cm^2)",
+        "|r| (cm)",
+        "|n.v|",
+        "top slope (deg)",
+        "verify (mm)",
+    ):
+        table.add_column(col, justify="left" if col == "id" else "right")
+    for k, (s, d) in enumerate(zip(plan.steps, report.stones)):
+        f = s.features
+        table.add_row(
+            str(k + 1),
+            s.stone,
+            str(s.trial),
+            str(s.filter_sizes.get("X_F", 0)),
+            str(list(s.filter_sizes.values())[-1]),
+            f"{f['support_area_m2'] * 1e4:.2f}",
+            f"{(f['distance_to_previous_m'] or 0) * 100:.1f}",
+            f"{f['thrust_alignment']:.3f}",
+            f"{np.degrees(f['top_slope_rad']):.1f}",
+            f"{d.displacement_m * 1000:.2f}",
+        )
+    console.print(table, width=None if console.is_terminal else 150)
+    verdict = "[green]stands[/green]" if report.passed else "[red]does not stand[/red]"
+    console.print(
+        f"{m['stones_placed']} stones, stopped: {m['stop_reason']}; height {m['height_m'] * 100:.1f} cm; "
+        f"{m['candidates']} candidates, {m['planning_seconds']:.0f} s; rebuilt from plan.json it {verdict} "
+        f"(largest displacement {report.max_displacement_m * 1000:.1f} mm in 5 s)",
+        soft_wrap=True,
+    )
+    for p in paths.values():
+        console.print(f"wrote {p}")
+    return 0
+
+
+# ---------------------------------------------------------------------------------------------
+# drystack bench towers
+
+
+def cmd_bench_towers(args) -> int:
+    import time
+
+    from rich.table import Table
+
+    from drystack.bench.towers import (
+        LABELS,
+        PAPER_TABLE1,
+        Experiment,
+        load_weights,
+        summarise,
+        tune_weighted,
+        write_reports,
+    )
+    from drystack.cli import console, err_console, load_stones, progress_bar
+    from drystack.fileio import atomic_write_json
+
+    methods = _methods(args.methods)
+    tower, config = _tower_setup(args)
+    stones = load_stones(args)
+    out = Path(args.out)
+    experiment = Experiment(tuple(stones), seed=args.seed, tower=tower, config=config)
+    weights = None
+    if "weighted" in methods:
+        wpath = Path(args.weights) if args.weights else out / "weighted_weights.json"
+        if wpath.exists():
+            weights = load_weights(wpath)
+            console.print(f"weighted cost: weights from {wpath}")
+        else:
+            t0 = time.perf_counter()
+            with progress_bar("tuning the weighted cost", args.tune_calls) as update:
+                tuned = tune_weighted(
+                    experiment,
+                    towers=args.tune_towers,
+                    calls=args.tune_calls,
+                    workers=args.workers,
+                    on_call=lambda i, w, y: update(i, args.tune_calls),
+                )
+            tuned["command"] = _command(args)
+            tuned["seconds"] = round(time.perf_counter() - t0, 1)
+            atomic_write_json(wpath, tuned)
+            weights = load_weights(wpath)
+            console.print(
+                f"weighted cost tuned in {tuned['seconds']:.0f} s: mean {tuned['objective']:.2f} stones on the "
+                f"tuning towers (start {tuned['start_objective']:.2f}); wrote {wpath}"
+            )
+    from dataclasses import replace
+
+    experiment = replace(experiment, weights=weights)
+    t0 = time.perf_counter()
+    with progress_bar("towers", len(methods) * args.towers) as update:
+
+        def progress(done, total, row):
+            update(done, total)
+            if row is not None and not err_console.is_terminal:
+                err_console.print(
+                    f"[{done}/{total}] {row['method']} tower {row['tower']}: {row['stones']} stones "
+                    f"({row['stop_reason']}, {row['seconds']:.0f} s)",
+                    highlight=False,
+                )
+
+        from drystack.bench.towers import run_experiment
+
+        try:
+            rows = run_experiment(experiment, methods, args.towers, out, args.workers, progress)
+        except KeyboardInterrupt:
+            from drystack.bench.towers import read_rows
+
+            rows = read_rows(out / "towers.csv")
+            write_reports(rows, out, _note(args, rows))
+            err_console.print(
+                f"interrupted: {len(rows)} towers kept in {out / 'towers.csv'}; run the same command to resume"
+            )
+            raise
+    seconds = time.perf_counter() - t0
+    table_path, fig_path = write_reports(rows, out, _note(args, rows))
+    table = Table(title=f"Table 1: average stones per tower ({args.towers} towers per method)")
+    for col in ("method", "towers", "mean stones", "95 % CI", "paper"):
+        table.add_column(col, justify="left" if col == "method" else "right")
+    for s in summarise(rows):
+        paper = PAPER_TABLE1.get(s.method)
+        table.add_row(
+            LABELS.get(s.method, s.method),
+            str(s.towers),
+            f"{s.mean:.2f}",
+            f"{s.low:.2f} - {s.high:.2f}",
+            "" if paper is None else f"{paper:.2f}",
+        )
+    console.print(table)
+    console.print(f"{seconds:.0f} s for the towers run now")
+    for p in (out / "towers.csv", table_path, fig_path):
+        console.print(f"wrote {p}")
+    return 0
+
+
+def _command(args) -> str:
+    """The ``drystack bench towers`` command line of these arguments, every option spelt out."""
+    source = (
+        f"--stones {args.stones}" if args.stones else f"--generate {args.generate or 'shale:23'}"
+    )
+    if args.stones and args.scale:
+        source += f" --scale {args.scale:g}"
+    parts = [
+        "drystack bench towers",
+        f"--methods {args.methods}",
+        f"--towers {args.towers}",
+        source,
+        f"--seed {args.seed}",
+        f"--max-stones {args.max_stones}",
+        f"--footprint {args.footprint:g}",
+        f"--orientations {args.orientations}",
+        f"--max-trials {args.max_trials}",
+        f"--tune-towers {args.tune_towers}",
+        f"--tune-calls {args.tune_calls}",
+        f"--workers {args.workers}",
+    ]
+    if args.weights:
+        parts.append(f"--weights {args.weights}")
+    parts.append(f"--out {args.out}")
+    return " ".join(parts)
+
+
+def _note(args, rows) -> str:
+    return (
+        f"{len(rows)} towers. Command: `{_command(args)}`. The paper: 150 towers per method, "
+        "its 23 scanned shale stones. CI: mean +- t(0.975, n-1) s.d. / sqrt(n)."
+    )
+
+
+# ---------------------------------------------------------------------------------------------
+
+
+def _tower_options(p: argparse.ArgumentParser) -> None:
+    p.add_argument("--seed", type=int, default=0)
+    p.add_argument(
+        "--max-stones", type=_positive_int, default=12, help="stop a tower at this height"
+    )
+    p.add_argument(
+        "--footprint",
+        type=_positive_float,
+        default=0.02,
+        help="side of the square over which each stone is released, m (default 0.02)",
+    )
+    p.add_argument(
+        "--orientations", type=_positive_int, default=6, help="orientations per release position"
+    )
+    p.add_argument("--max-trials", type=_positive_int, default=5, help="stones tried per placement")
+    p.add_argument(
+        "--weights",
+        metavar="FILE",
+        help="tuned weights of the weighted cost (weighted_weights.json)",
+    )
+
+
+def register(subparsers, bench_subparsers) -> None:
+    """Add ``drystack tower`` and ``drystack bench towers`` to the ``drystack`` parser."""
+    from drystack.cli import add_stone_source
+    from drystack.policies import TOWER_METHODS
+
+    tw = subparsers.add_parser(
+        "tower",
+        help="plan one vertical tower with a method of the tower experiment; plan, picture, verify",
+        description=(
+            "Plan a vertical tower (Section 4.2.1): each stone on top of the previous one, chosen "
+            "by METHOD among its feasible poses; write plan.json, tower.png and tower.glb, then "
+            "rebuild the plan from its file and check that it stands."
+        ),
+    )
+    add_stone_source(tw)
+    tw.add_argument("--method", choices=TOWER_METHODS, default="proposed")
+    _tower_options(tw)
+    tw.add_argument(
+        "--no-local-search",
+        action="store_true",
+        help="weighted: skip the local pose search around the best candidate",
+    )
+    tw.add_argument("--gif", action="store_true", help="also write tower.gif of the build order")
+    tw.add_argument("--out", required=True, metavar="DIR")
+    tw.set_defaults(func=cmd_tower)
+
+    bt = bench_subparsers.add_parser(
+        "towers",
+        help="the tower experiment of Fig. 5 and Table 1: every method, many towers",
+        description=(
+            "Build TOWERS towers per method (each with its own random draws from the stone set), "
+            "record each tower's height (stones that stand when rebuilt) and why it stopped, and "
+            "write towers.csv, table1.md and fig5.png to --out. An interrupted run resumes: run "
+            "the same command again. The weighted cost's weights come from --weights, else "
+            "OUT/weighted_weights.json, else they are tuned first (Bayesian optimisation on "
+            "tuning towers) and written there."
+        ),
+    )
+    add_stone_source(bt)
+    bt.add_argument("--methods", default="all", help="all, or a comma-separated list of methods")
+    bt.add_argument("--towers", type=_positive_int, default=150, help="towers per method")
+    _tower_options(bt)
+    bt.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
+    bt.add_argument(
+        "--tune-towers", type=_positive_int, default=3, help="towers per tuning evaluation"
+    )
+    bt.add_argument(
+        "--tune-calls", type=_positive_int, default=10, help="evaluations of the tuning"
+    )
+    bt.add_argument("--out", required=True, metavar="DIR")
+    bt.set_defaults(func=cmd_bench_towers)

@@ -1,0 +1,441 @@
+"""Towers (Section 4.2.1 of the paper): each new stone on top of the previous one.
+
+Per placement, Algorithm 3: a random remaining stone, its feasible poses (Algorithm 1) released
+over a small square centred on the top stone's CoM, kept when they continue the tower (the stone
+touches the top stone and not the ground: DESIGN.md's acceptance rule for towers), the policy's
+choice among them, and the commit check of the wall planner (the whole tower must then stand
+``commit_seconds`` with no stone moving more than ``commit_tolerance_m``; else another pose of
+the set is tried); else another stone, up to ``max_trials``. The tower stops when a placement
+finds no pose (``no_feasible_pose``), when every chosen pose failed the commit check
+(``unstable``), at ``max_stones``, or when the stones run out.
+
+For the weighted cost, the chosen pose is refined as Furrer et al. do, by gradient descent on
+the cost "through the simulator": :func:`local_pose_search`.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+
+import numpy as np
+from scipy.spatial.transform import Rotation
+
+from drystack import __version__
+from drystack.errors import DrystackError
+from drystack.feasible import FeasibleConfig, FeasiblePose, drop_and_settle, feasible_poses, place
+from drystack.features import Features, pose_features
+from drystack.geometry import Pose, translation_distance
+from drystack.physics import PhysicsConfig, World
+from drystack.plan import Plan, Step
+from drystack.policies import Candidate, CostPolicy, PlacementContext, Policy, TowerFilter
+from drystack.stones import Stone
+from drystack.targets import PlacedStone, Tower
+
+Progress = Callable[[int, int, str], None]
+
+STOP_REASONS = ("no_feasible_pose", "unstable", "max_stones", "out_of_stones")
+"""Why a tower's planning stopped: no trial stone of the last placement had a pose that
+continues the tower; every chosen pose failed the commit check; the tower reached its
+``max_stones``; no stone was left."""
+
+
+@dataclass(frozen=True)
+class LocalSearchConfig:
+    """Furrer et al.'s local pose search, by finite differences through the simulator.
+
+    The variables are the release pose's offsets in x and y (m) and yaw (rad) from the chosen
+    candidate's release pose. Each evaluation releases the stone there (its height set by the
+    feasible test's clearance rule) and runs the feasible test on it from the same saved state;
+    a pose that fails the test or does not continue the tower costs infinity. Per iteration the
+    gradient is taken by forward differences of ``fd_step_m`` / ``fd_step_rad`` (backward where
+    forward fails), then a step of ``move_m`` / ``move_rad`` along the normalised descent
+    direction, halved up to ``backtracks`` times until the cost falls. The best pose seen is
+    kept; it is never worse than the candidate it started from.
+    """
+
+    iterations: int = 3
+    fd_step_m: float = 0.002
+    fd_step_rad: float = 0.05
+    move_m: float = 0.003
+    move_rad: float = 0.08
+    backtracks: int = 2
+
+
+@dataclass(frozen=True)
+class TowerConfig:
+    """Tower planner settings; units in the names. ``max_trials`` is Algorithm 3's maximum
+    number of stones tried per placement."""
+
+    feasible: FeasibleConfig = field(
+        default_factory=lambda: FeasibleConfig(sampler="flat", orientations_per_position=6)
+    )
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    max_trials: int = 5
+    commit_seconds: float = 2.0
+    commit_tolerance_m: float = 0.003
+    max_commits: int = 3
+    local_search: LocalSearchConfig = field(default_factory=LocalSearchConfig)
+
+    def to_json(self) -> dict:
+        return asdict(self)
+
+
+def _probe(stone: Stone, count: int = 384) -> np.ndarray:
+    """About ``count`` points of the stone's surface (hull vertices first), stone frame."""
+    hull = np.vstack(stone.parts)
+    step = max(1, len(stone.vertices) // max(1, count - len(hull)))
+    return np.vstack([hull, stone.vertices[::step]])
+
+
+def release_at(world: World, stone: Stone, xy, rotation: Rotation, clearance_m: float) -> Pose:
+    """A release pose at ``xy`` (2,) with ``rotation``, ``clearance_m`` above the structure
+    where they are closest (the rule of the feasible test's release poses). The stone must be
+    parked."""
+    local = rotation.apply(_probe(stone))
+    below = world.heights(np.asarray(xy)[None, :2] + local[:, :2])
+    z = float(np.max(below - local[:, 2])) + clearance_m
+    return Pose.from_rotation([float(xy[0]), float(xy[1]), z], rotation)
+
+
+def local_pose_search(
+    world: World,
+    stone: Stone,
+    start: Candidate,
+    cost: Callable[[Features], float],
+    evaluate: Callable[[FeasiblePose], Candidate | None],
+    feasible: FeasibleConfig,
+    config: LocalSearchConfig = LocalSearchConfig(),
+) -> tuple[Candidate, dict]:
+    """Refine a chosen candidate by gradient descent on ``cost`` through the simulator (see
+    :class:`LocalSearchConfig`). ``evaluate`` turns a feasible pose into a candidate, or None
+    when it does not continue the structure. Leaves the world as it found it (the stone parked).
+
+    Returns:
+        the best candidate seen and a trace: evaluations (drops), the cost before and after.
+    """
+    f0 = cost(start.features)
+    trace = {"evaluations": 0, "cost_before": f0, "cost_after": f0, "improved": False}
+    if config.iterations < 1 or not np.isfinite(f0):
+        return start, trace
+    body = world.body(stone)
+    if not world.is_parked(body):
+        world.park(body)
+    structure = {b: world.pose(b) for b in world.placed() if b != body}
+    state = world.save_state()
+    origin = start.pose.start
+    scale = np.array([config.fd_step_m, config.fd_step_m, config.fd_step_rad])
+    move = np.array([config.move_m, config.move_m, config.move_rad]) / scale
+
+    def drop(u: np.ndarray) -> tuple[float, Candidate | None]:
+        d = u * scale
+        world.restore_state(state)
+        rot = Rotation.from_euler("z", d[2]) * origin.rotation
+        release = release_at(world, stone, origin.p[:2] + d[:2], rot, feasible.clearance_m)
+        world.set_static(body, False)
+        out = drop_and_settle(world, body, release, feasible, structure)
+        world.set_static(body, True)
+        trace["evaluations"] += 1
+        if not out.accepted:
+            return np.inf, None
+        fp = FeasiblePose(
+            stone.id,
+            -1,
+            release,
+            out.pose,
+            out.contacts,
+            out.touching,
+            out.steps,
+            out.kinetic_energy_j,
+            out.structure_shift_m,
+        )
+        cand = evaluate(fp)
+        return (np.inf, None) if cand is None else (cost(cand.features), cand)
+
+    u, f, best = np.zeros(3), f0, start
+    try:
+        for _ in range(config.iterations):
+            g = np.zeros(3)
+            for k in range(3):
+                e = np.eye(3)[k]
+                fk, _ = drop(u + e)
+                if np.isfinite(fk):
+                    g[k] = fk - f
+                else:
+                    fb, _ = drop(u - e)
+                    g[k] = f - fb if np.isfinite(fb) else 0.0
+            norm = float(np.linalg.norm(g))
+            if norm == 0.0:
+                break
+            step = move * (-g / norm)
+            for _ in range(config.backtracks + 1):
+                fn, cn = drop(u + step)
+                if cn is not None and fn < f:
+                    u, f, best = u + step, fn, cn
+                    break
+                step = step / 2
+            else:
+                break
+    finally:
+        world.restore_state(state)
+        world.remove_state(state)
+    trace["cost_after"] = f
+    trace["improved"] = bool(f < f0)
+    return best, trace
+
+
+def commit(
+    world: World, stone: Stone, chosen: FeasiblePose, placed: list[int], config: TowerConfig
+) -> bool:
+    """Place ``stone`` at ``chosen`` (an exact replay of its drop), let the whole structure
+    stand ``commit_seconds`` and keep it if no stone moved more than ``commit_tolerance_m``;
+    else restore the structure and report False (the wall planner's commit check)."""
+    before = world.save_state()
+    try:
+        out = place(world, stone, chosen, config.feasible)
+        if out.pose != chosen.pose:  # the replay is exact; if not, the engine changed under us
+            raise RuntimeError("replaying a feasible pose did not reproduce it")
+        body = world.body(stone)
+        poses = {b: world.pose(b) for b in [*placed, body]}
+        world.step(int(round(config.commit_seconds / config.physics.timestep_s)))
+        if all(
+            translation_distance(p, world.pose(b)) <= config.commit_tolerance_m
+            for b, p in poses.items()
+        ):
+            return True
+        world.restore_state(before)
+        world.set_static(body, True)
+        return False
+    finally:
+        world.remove_state(before)
+
+
+class TowerPlanner:
+    """Plans a :class:`~drystack.targets.Tower` from a stone set, one stone on another."""
+
+    def __init__(
+        self,
+        stones: list[Stone],
+        tower: Tower = Tower(),
+        policy: Policy | None = None,
+        config: TowerConfig = TowerConfig(),
+        seed: int = 0,
+        progress: Progress | None = None,
+    ):
+        if not stones:
+            raise DrystackError("a tower needs at least one stone")
+        ids = [s.id for s in stones]
+        if len(set(ids)) != len(ids):
+            raise DrystackError("two stones share an id; stone ids must be unique")
+        self.stones = list(stones)
+        self.tower = tower
+        self.policy = policy or TowerFilter()
+        self.config = config
+        self.seed = int(seed)
+        self.progress = progress
+        self.rng = np.random.default_rng(self.seed)
+
+    def plan(self) -> Plan:
+        t0 = time.perf_counter()
+        self.records: list[dict] = []
+        self.steps: list[Step] = []
+        self.placed: list[PlacedStone] = []
+        with World(self.config.physics) as world:
+            self.world = world
+            for s in self.stones:  # every body up front, so replays see the same world
+                world.body(s)
+            self.remaining = list(self.stones)
+            while True:
+                if len(self.steps) >= self.tower.max_stones:
+                    stop = "max_stones"
+                    break
+                if not self.remaining:
+                    stop = "out_of_stones"
+                    break
+                self._report(f"stone {len(self.steps) + 1}")
+                stop = self._place(len(self.steps))
+                if stop is not None:
+                    break
+            self._report("done")
+            top = max(
+                (
+                    float(world.pose(p.body).apply(world.stone_of(p.body).vertices)[:, 2].max())
+                    for p in self.placed
+                ),
+                default=0.0,
+            )
+            drift = [
+                translation_distance(st.pose, world.pose(world.body_of(st.stone)))
+                for st in self.steps
+            ]
+        seconds = time.perf_counter() - t0
+        trials = [t for r in self.records for t in r["trials"]]
+        searches = [t["local_search"] for t in trials if t.get("local_search")]
+        metrics = {
+            "stones_placed": len(self.steps),
+            "stop_reason": stop,
+            "stones_per_course": [1] * len(self.steps),
+            "height_m": top,
+            "planning_seconds": seconds,
+            "seconds_per_stone": seconds / max(1, len(self.steps)),
+            "trials": len(trials),
+            "candidates": sum(t["candidates"] for t in trials),
+            "feasible": sum(t["feasible"] for t in trials),
+            "in_target": sum(t["in_target"] for t in trials),
+            "unstable_commits": sum(t["unstable"] for t in trials),
+            "local_search_drops": sum(s["evaluations"] for s in searches),
+            "local_search_improved": sum(s["improved"] for s in searches),
+            "max_settling_m": max(drift, default=0.0),
+            "placements": self.records,
+        }
+        parameters = {
+            "policy": self.policy.name,
+            "planner": self.config.to_json(),
+            "drystack": __version__,
+        }
+        if isinstance(self.policy, CostPolicy):
+            parameters["cost_weights"] = dict(self.policy.weights)
+            parameters["local_search"] = self.policy.local_search
+        return Plan(
+            target=self.tower.to_json(),
+            stones={s.id: s for s in self.stones},
+            steps=list(self.steps),
+            seed=self.seed,
+            parameters=parameters,
+            metrics=metrics,
+            unplaced=[s.id for s in self.remaining],
+        )
+
+    def _report(self, what: str) -> None:
+        if self.progress is not None:
+            total = min(self.tower.max_stones, len(self.stones))
+            self.progress(len(self.steps), total, what)
+
+    def _top(self) -> PlacedStone | None:
+        """The top stone, its record brought up to date (placed stones settle a little)."""
+        if not self.placed:
+            return None
+        p = self.placed[-1]
+        now = self.world.pose(p.body)
+        hull = now.apply(np.vstack(self.world.stone_of(p.body).parts))
+        return replace(
+            p, com=tuple(now.position), x_range=(float(hull[:, 0].min()), float(hull[:, 0].max()))
+        )
+
+    def _candidate(self, stone: Stone, fp: FeasiblePose, top: PlacedStone | None):
+        world = self.world
+        if not self.tower.admits(fp, top, world.ground):
+            return None
+        feats = pose_features(
+            stone,
+            fp,
+            ground=world.ground,
+            placed_com={p.body: np.array(p.com) for p in self.placed},
+            previous_com=self.tower.base if top is None else np.array(top.com),
+        )
+        return Candidate(fp, feats, True)
+
+    # -- Algorithm 3 --------------------------------------------------------------------------
+
+    def _place(self, level: int) -> str | None:
+        """Place the next stone; None when placed, else why the tower stops."""
+        world, config = self.world, self.config
+        top = self._top()
+        region = self.tower.region(None if top is None else top.com[:2])
+        context = PlacementContext(role="tower", course=level)
+        record = {"level": level, "placed": None, "trials": []}
+        self.records.append(record)
+        search = isinstance(self.policy, CostPolicy) and self.policy.local_search
+        unstable = False
+        order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
+        for trial, stone in enumerate(order[: config.max_trials], start=1):
+            run_rng = np.random.default_rng(self.rng.integers(2**63))
+            run = feasible_poses(world, stone, region, config.feasible, run_rng)
+            candidates = [
+                c for c in (self._candidate(stone, fp, top) for fp in run.poses) if c is not None
+            ]
+            decision = self.policy.choose(candidates, context, self.rng)
+            trace = {
+                "stone": stone.id,
+                "candidates": run.tried,
+                "feasible": len(run.poses),
+                "in_target": len(candidates),
+                "sizes": decision.sizes,
+                "outcomes": dict(run.reasons),
+                "unstable": 0,
+            }
+            record["trials"].append(trace)
+            pool = list(candidates)
+            for _ in range(config.max_commits):
+                if decision.index is None:
+                    break
+                chosen = pool[decision.index]
+                if search:
+                    chosen, trace["local_search"] = local_pose_search(
+                        world,
+                        stone,
+                        chosen,
+                        self.policy.cost,
+                        lambda fp, s=stone, t=top: self._candidate(s, fp, t),
+                        config.feasible,
+                        config.local_search,
+                    )
+                if commit(world, stone, chosen.pose, [p.body for p in self.placed], config):
+                    body = world.body(stone)
+                    pose = world.pose(body)
+                    hull = pose.apply(np.vstack(stone.parts))
+                    self.placed.append(
+                        PlacedStone(
+                            body,
+                            stone.id,
+                            level,
+                            "tower",
+                            tuple(pose.position),
+                            (float(hull[:, 0].min()), float(hull[:, 0].max())),
+                        )
+                    )
+                    self.remaining.remove(stone)
+                    step = Step(
+                        stone=stone.id,
+                        pose=chosen.pose.pose,
+                        course=level,
+                        role="tower",
+                        filter_sizes=decision.sizes,
+                        features=chosen.features.to_json(),
+                        trial=trial,
+                        candidates=run.tried,
+                    )
+                    self.steps.append(step)
+                    record["placed"] = stone.id
+                    return None
+                # It passed the feasible test but the tower did not stand: choose again.
+                trace["unstable"] += 1
+                unstable = True
+                pool.pop(decision.index)
+                decision = self.policy.choose(pool, context, self.rng)
+        return "unstable" if unstable else "no_feasible_pose"
+
+
+def plan_tower(
+    stones: list[Stone],
+    tower: Tower = Tower(),
+    policy: Policy | None = None,
+    config: TowerConfig = TowerConfig(),
+    seed: int = 0,
+    progress: Progress | None = None,
+) -> Plan:
+    """Plan a tower; see :class:`TowerPlanner`."""
+    return TowerPlanner(stones, tower, policy, config, seed, progress).plan()
+
+
+def verified_height(plan: Plan, seconds: float = 5.0, tolerance_m: float = 0.01) -> int:
+    """The number of the plan's first stones that stand when rebuilt from the plan alone in a
+    fresh world (:func:`drystack.verify.verify`): the whole tower if it stands, else the
+    tallest part of it, from the bottom, that does."""
+    from drystack.verify import verify
+
+    for n in range(len(plan.steps), 0, -1):
+        if verify(replace(plan, steps=plan.steps[:n]), seconds, tolerance_m).passed:
+            return n
+    return 0

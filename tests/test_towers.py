@@ -1,0 +1,215 @@
+"""Towers: the target's acceptance rule, the planner end to end on short towers, the local pose
+search, and the experiment's files: towers.csv, resume after an interruption, the same rows from
+one process or two, Table 1 and Fig. 5."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+from PIL import Image
+
+from drystack.bench.towers import (
+    CSV_FIELDS,
+    Experiment,
+    check_run_folder,
+    fig5_png,
+    read_rows,
+    run_experiment,
+    run_jobs,
+    summarise,
+    table1_markdown,
+    tower_seed,
+    write_rows,
+)
+from drystack.errors import DrystackError
+from drystack.feasible import FeasibleConfig, FeasiblePose
+from drystack.geometry import Pose
+from drystack.policies import tower_policy
+from drystack.targets import PlacedStone, Tower
+from drystack.towers import TowerConfig, plan_tower, verified_height
+
+TOWER = Tower(max_stones=2)
+CONFIG = TowerConfig(
+    feasible=FeasibleConfig(sampler="flat", orientations_per_position=2), max_trials=2
+)
+
+
+def fake_pose(z=0.05, touching=()):
+    p = Pose.from_arrays([0, 0, z], [0, 0, 0, 1])
+    return FeasiblePose("s", 0, p, p, (), frozenset(touching), 0, 0.0, 0.0)
+
+
+def test_tower_admits_stones_on_the_top_stone_and_not_on_the_ground():
+    ground, top_body = 0, 5
+    top = PlacedStone(top_body, "a", 0, "tower", (0.0, 0.0, 0.02), (-0.04, 0.04))
+    t = Tower()
+    assert t.admits(fake_pose(0.02, {ground}), None, ground)  # the first stone: on the ground
+    assert not t.admits(fake_pose(0.02, set()), None, ground)
+    assert t.admits(fake_pose(0.05, {top_body}), top, ground)
+    assert not t.admits(fake_pose(0.05, {top_body, ground}), top, ground)  # leans on the ground
+    assert not t.admits(fake_pose(0.05, {7}), top, ground)  # on another stone
+    assert not t.admits(fake_pose(0.01, {top_body}), top, ground)  # beside it, below its CoM
+    r = t.region((0.01, -0.02))
+    assert np.allclose(r.centre, [0.01, -0.02]) and r.x_max - r.x_min == pytest.approx(0.02)
+    assert np.allclose(t.region().centre, [0, 0])
+    with pytest.raises(ValueError):
+        Tower(max_stones=0)
+
+
+@pytest.fixture(scope="module")
+def short_tower(shale_stones):
+    return plan_tower(shale_stones, TOWER, tower_policy("proposed"), CONFIG, seed=2)
+
+
+def test_each_stone_stands_on_the_previous_one(short_tower):
+    plan = short_tower
+    assert len(plan.steps) == 2 and plan.metrics["stop_reason"] == "max_stones"
+    first, second = plan.steps
+    assert first.features["touches_ground"] and not second.features["touches_ground"]
+    assert second.pose.position[2] > first.pose.position[2]
+    assert np.linalg.norm(np.subtract(second.pose.position, first.pose.position)[:2]) < 0.04
+    assert [s.course for s in plan.steps] == [0, 1] and {s.role for s in plan.steps} == {"tower"}
+    assert list(second.filter_sizes) == ["X_F", "X_F1", "X_F2", "X_F3"]
+    assert verified_height(plan, seconds=2.0) == 2
+
+
+def test_the_same_seed_gives_the_same_tower(short_tower, shale_stones):
+    again = plan_tower(shale_stones, TOWER, tower_policy("proposed"), CONFIG, seed=2)
+    assert [(s.stone, s.pose) for s in again.steps] == [
+        (s.stone, s.pose) for s in short_tower.steps
+    ]
+
+
+def test_weighted_cost_runs_the_local_search_and_never_ends_worse(shale_stones):
+    policy = tower_policy("weighted")
+    plan = plan_tower(shale_stones, TOWER, policy, CONFIG, seed=5)
+    assert plan.metrics["local_search_drops"] > 0
+    searches = [
+        t["local_search"]
+        for r in plan.metrics["placements"]
+        for t in r["trials"]
+        if "local_search" in t
+    ]
+    assert searches and all(s["cost_after"] <= s["cost_before"] for s in searches)
+    # what was placed is what the search found: its cost is the recorded one
+    last = [s for s in searches][-1]
+    assert len(plan.steps) >= 1 and last["evaluations"] >= 1
+
+
+# -- the experiment -------------------------------------------------------------------------------
+
+
+def tiny(stones, **kw):
+    return Experiment(tuple(stones[:5]), seed=3, tower=TOWER, config=CONFIG, **kw)
+
+
+def test_tower_seeds_depend_on_seed_method_and_index_only():
+    a = tower_seed(1, "area", 4)
+    assert a == tower_seed(1, "area", 4)
+    assert (
+        len({a, tower_seed(2, "area", 4), tower_seed(1, "random", 4), tower_seed(1, "area", 5)})
+        == 4
+    )
+    assert tower_seed(1, "weighted", 0, "tuning") != tower_seed(1, "weighted", 0)
+
+
+def test_an_interrupted_run_resumes_without_losing_or_repeating_towers(shale_stones, tmp_path):
+    exp = tiny(shale_stones)
+    methods = ["random", "distance"]
+    seen = []
+
+    def stop_after_two(done, total, row):
+        if row is not None:
+            seen.append((row["method"], row["tower"]))
+            if len(seen) == 2:
+                raise KeyboardInterrupt
+
+    with pytest.raises(KeyboardInterrupt):
+        run_experiment(exp, methods, 2, tmp_path, progress=stop_after_two)
+    kept = read_rows(tmp_path / "towers.csv")
+    assert [(r["method"], r["tower"]) for r in kept] == [("random", 0), ("distance", 0)]
+
+    resumed = []
+    rows = run_experiment(
+        exp, methods, 2, tmp_path, progress=lambda d, t, r: r and resumed.append(r["tower"])
+    )
+    assert resumed == [1, 1]  # only the missing towers ran
+    assert sorted((r["method"], r["tower"]) for r in rows) == [
+        ("distance", 0),
+        ("distance", 1),
+        ("random", 0),
+        ("random", 1),
+    ]
+    # a finished tower is the same whether it ran before or after the interruption
+    fresh = run_jobs([exp.job("random", 0), exp.job("distance", 1)])
+    by = {(r["method"], r["tower"]): r for r in rows}
+    for r in fresh:
+        assert {k: v for k, v in r.items() if k != "seconds"} == {
+            k: v for k, v in by[(r["method"], r["tower"])].items() if k != "seconds"
+        }
+    # the folder belongs to one experiment
+    with pytest.raises(DrystackError, match="other settings"):
+        check_run_folder(tmp_path, replace(exp, seed=4))
+
+
+@pytest.mark.slow
+def test_two_workers_give_the_rows_of_one(shale_stones):
+    exp = tiny(shale_stones)
+    jobs = [exp.job(m, i) for m in ("random", "proposed") for i in range(2)]
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    assert strip(run_jobs(jobs, workers=2)) == strip(run_jobs(jobs, workers=1))
+
+
+def rows_for(heights: dict[str, list[int]]) -> list[dict]:
+    return [
+        {
+            "method": m,
+            "tower": i,
+            "seed": 1,
+            "stones": h,
+            "planned": h,
+            "stop_reason": "no_feasible_pose",
+            "trials": 3,
+            "candidates": 30,
+            "feasible": 9,
+            "unstable_commits": 0,
+            "local_search_drops": 0,
+            "seconds": 1.5,
+        }
+        for m, hs in heights.items()
+        for i, h in enumerate(hs)
+    ]
+
+
+def test_csv_round_trip_and_malformed_files(tmp_path):
+    rows = rows_for({"proposed": [3, 5], "random": [2, 4, 3]})
+    path = write_rows(tmp_path / "towers.csv", rows)
+    back = read_rows(path)
+    assert [r["method"] for r in back] == ["random"] * 3 + ["proposed"] * 2  # the paper's order
+    assert sorted(back, key=lambda r: (r["method"], r["tower"])) == sorted(
+        rows, key=lambda r: (r["method"], r["tower"])
+    )
+    assert path.read_text().splitlines()[0] == ",".join(CSV_FIELDS)
+    (tmp_path / "bad.csv").write_text("a,b\n1,2\n")
+    with pytest.raises(DrystackError, match="not a towers.csv"):
+        read_rows(tmp_path / "bad.csv")
+
+
+def test_table1_has_means_confidence_intervals_and_the_paper(tmp_path):
+    rows = rows_for({"random": [2, 3, 4, 3], "weighted": [4, 5, 4, 5], "proposed": [5, 6, 5, 6]})
+    s = {x.method: x for x in summarise(rows)}
+    assert s["random"].mean == pytest.approx(3.0)
+    # t(0.975, 3) = 3.182; s.d. of 2, 3, 4, 3 is 0.8165
+    assert s["random"].ci95 == pytest.approx(3.182446 * 0.816497 / 2, rel=1e-4)
+    md = table1_markdown(rows, note="a note")
+    assert "| random | 4 | 3.00 | 1.70 - 4.30 |" in md
+    assert "3.46" in md and "5.41" in md and "4.75" in md  # the paper's column
+    assert "proposed (filter) - weighted cost | +1.00" in md
+    assert md.rstrip().endswith("a note")
+
+
+def test_fig5_is_a_png(tmp_path):
+    rows = rows_for({"random": [2, 3, 4, 3], "proposed": [5, 6, 5, 1]})
+    path = fig5_png(rows, tmp_path / "fig5.png")
+    with Image.open(path) as im:
+        assert im.format == "PNG" and im.size[0] > 800 and im.size[1] > 300

@@ -1,0 +1,48 @@
+"""``drystack tower`` and ``drystack bench towers`` end to end, at the smallest size."""
+
+import json
+
+from drystack.cli import main
+
+SMALL = ["--generate", "shale:4", "--max-stones", "2", "--orientations", "2", "--max-trials", "2"]
+
+
+def test_tower_command_plans_draws_and_verifies(tmp_path, monkeypatch, capsys):
+    monkeypatch.chdir(tmp_path)  # no results/weighted_weights.json here: unit weights, warned
+    out = tmp_path / "t"
+    assert main(["tower", "--method", "weighted", *SMALL, "--seed", "1", "--out", str(out)]) == 0
+    for name in ("plan.json", "tower.png", "tower.glb"):
+        assert (out / name).exists()
+    plan = json.loads((out / "plan.json").read_text())
+    assert plan["target"]["type"] == "tower" and plan["parameters"]["policy"] == "weighted"
+    assert 1 <= len(plan["steps"]) <= 2
+    captured = capsys.readouterr()
+    assert "rebuilt from plan.json it" in captured.out and "unit weights" in captured.err
+
+
+def test_bench_towers_writes_csv_table_and_figure_and_resumes(tmp_path, capsys):
+    out = tmp_path / "bench"
+    args = ["bench", "towers", "--methods", "random,proposed", "--towers", "1", *SMALL]
+    assert main([*args, "--out", str(out)]) == 0
+    for name in ("towers.csv", "table1.md", "fig5.png", "run.json"):
+        assert (out / name).exists()
+    lines = (out / "towers.csv").read_text().splitlines()
+    assert (
+        len(lines) == 3 and lines[1].startswith("random,0,") and lines[2].startswith("proposed,0,")
+    )
+    table = (out / "table1.md").read_text()
+    assert "| random | 1 |" in table and "drystack bench towers --methods random,proposed" in table
+    capsys.readouterr()
+    # run again: nothing left to do, the same rows
+    assert main([*args, "--out", str(out)]) == 0
+    assert (out / "towers.csv").read_text().splitlines() == lines
+    # other settings into the same folder: a one-line error
+    assert main([*args, "--seed", "9", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("error:") and "other settings" in err and "Traceback" not in err
+
+
+def test_bench_towers_rejects_an_unknown_method(tmp_path, capsys):
+    assert main(["bench", "towers", "--methods", "random,best", "--out", str(tmp_path)]) == 2
+    err = capsys.readouterr().err
+    assert "unknown method 'best'" in err and "proposed" in err
