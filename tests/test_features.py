@@ -104,3 +104,9 @@ def test_neighbour_and_previous_stone_features():
     assert f.left_height_m == pytest.approx(fp.pose.position[2] - 0.02)
     assert f.right_height_m is None
     assert f.touches_ground and f.interlocking == 0
+
+
+def test_a_steep_inward_top_is_not_a_gentle_inward_slope():
+    normal = np.array([np.sin(np.radians(30)), 0.0, np.cos(np.radians(30))])
+    assert slopes_inward(normal, np.radians(30), [1.0, 0.0], np.radians(5))
+    assert not slopes_inward(normal, np.radians(30), [1.0, 0.0], np.radians(5), np.radians(15))

@@ -86,23 +86,22 @@ def test_convex_stone_uses_its_hull_and_a_concave_one_is_decomposed():
     assert ell.volume_m3 * 0.9 < parts_volume < hull_volume
 
 
-def test_decomposition_is_cached_on_disk():
-    import time
+def test_decomposition_is_cached_on_disk(monkeypatch):
+    import coacd
 
     mesh = u_block()
-    t0 = time.perf_counter()
     first = stone_from_mesh(mesh, "u")
-    t1 = time.perf_counter()
-    second = stone_from_mesh(mesh, "u")
-    t2 = time.perf_counter()
-    assert len(first.parts) == len(second.parts) and all(
-        np.array_equal(p, q) for p, q in zip(first.parts, second.parts)
-    )
     from drystack.fileio import cache_dir
 
     assert any(cache_dir("coacd").glob("*.npz"))
-    # CoACD takes a good fraction of a second on the U; the cache hit does not run it
-    assert (t2 - t1) < (t1 - t0)
+
+    def refuse(*args, **kwargs):
+        raise AssertionError("CoACD ran again although the decomposition is cached")
+
+    monkeypatch.setattr(coacd, "run_coacd", refuse)
+    second = stone_from_mesh(mesh, "u")
+    assert len(first.parts) == len(second.parts)
+    assert all(np.array_equal(p, q) for p, q in zip(first.parts, second.parts))
 
 
 def test_generated_stones_are_convex_enough_for_their_hull(shale_stones):

@@ -73,14 +73,21 @@ def top_surface(stone: Stone, pose) -> tuple[np.ndarray, float]:
     return n, float(np.arccos(np.clip(n[2], -1.0, 1.0)))
 
 
-def slopes_inward(top_normal, slope_rad: float, inward, flat_tolerance_rad: float) -> bool:
+def slopes_inward(
+    top_normal, slope_rad: float, inward, flat_tolerance_rad: float, max_slope_rad: float = np.pi / 2
+) -> bool:
     """Whether a top surface is flat (slope within the tolerance) or its downhill direction (the
-    normal's horizontal part) points within 90 deg of the ``inward`` direction (2,).
+    normal's horizontal part) points within 90 deg of the ``inward`` direction (2,), and it is no
+    steeper than ``max_slope_rad`` (a mason's inward slope is gentle: a steep one only moves the
+    problem to the next course, whose stones slide on it).
 
     ``inward`` of zero length means no side is outward: only a flat top passes.
     """
     if slope_rad <= flat_tolerance_rad:
         return True
+    if slope_rad > max_slope_rad:
+        return False
+
     d = np.asarray(inward, dtype=float)
     if np.linalg.norm(d) < 1e-12:
         return False

@@ -32,7 +32,9 @@ Progress = Callable[[int, int, str], None]
 @dataclass(frozen=True)
 class PlannerConfig:
     """Planner settings. ``max_trials`` is Algorithm 3's maximum number of stones tried per
-    placement; ``flat_tolerance_deg`` the top slope below which a top counts as flat (inward).
+    placement; ``flat_tolerance_deg`` the top slope below which a top counts as flat (inward),
+    ``max_top_slope_deg`` the steepest top that still counts as inward sloping (Filter 1).
+
 
     Beyond the paper, a chosen pose is committed only if the whole structure then stands for
     ``commit_seconds`` with no stone moving more than ``commit_tolerance_m`` (stones that pass
@@ -46,7 +48,10 @@ class PlannerConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
     max_trials: int = 8
     flat_tolerance_deg: float = 5.0
+    max_top_slope_deg: float = 15.0
     commit_seconds: float = 2.0
+    tilt_test_deg: float = 3.0
+    tilt_test_s: float = 0.5
     commit_tolerance_m: float = 0.003
     max_commits: int = 3
 
@@ -276,30 +281,63 @@ class WallPlanner:
         return None
 
     def _commit(self, stone: Stone, chosen: Candidate) -> bool:
-        """Place ``stone`` at the chosen pose, let the whole structure stand ``commit_seconds``
-        and keep it there if no placed stone moved more than ``commit_tolerance_m``; otherwise
-        restore the structure as it was and report False."""
+        """Place ``stone`` at the chosen pose and keep it there only if the structure is sound.
+
+        Sound: after standing ``commit_seconds``, no placed stone has moved more than
+        ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
+        four horizontal directions in turn (a lateral pull of g sin(tilt), ``tilt_test_s``
+        each), none moves more than that either. The tilt test probes how marginal a balance is
+        (a pose that stands only exactly as simulated falls when rebuilt a millimetre off); the
+        structure is restored to its state before the test, so the test leaves no trace in the
+        plan. If unsound, the structure is restored as it was before the placement.
+        """
         world = self.world
+        cfg = self.config
+        dt = cfg.physics.timestep_s
         before = world.save_state()
         try:
-            out = place(world, stone, chosen.pose, self.config.feasible)
+            out = place(world, stone, chosen.pose, cfg.feasible)
             if (
                 out.pose != chosen.pose.pose
             ):  # the replay is exact; if not, the engine changed under us
                 raise RuntimeError("replaying a feasible pose did not reproduce it")
             body = world.body(stone)
-            poses = {b: world.pose(b) for b in [*self.placed, body]}
-            world.step(int(round(self.config.commit_seconds / self.config.physics.timestep_s)))
-            if all(
-                translation_distance(p, world.pose(b)) <= self.config.commit_tolerance_m
-                for b, p in poses.items()
-            ):
+            bodies = [*self.placed, body]
+            poses = {b: world.pose(b) for b in bodies}
+            world.step(int(round(cfg.commit_seconds / dt)))
+            sound = self._still(poses)
+            if sound and cfg.tilt_test_deg > 0:
+                standing = world.save_state()
+                g = cfg.physics.gravity_m_s2
+                a = np.radians(cfg.tilt_test_deg)
+                for dx, dy in ((1, 0), (0, 1), (-1, 0), (0, -1)):
+                    world.restore_state(standing)
+                    start = {b: world.pose(b) for b in bodies}
+                    world.pb.setGravity(
+                        g * np.sin(a) * dx,
+                        g * np.sin(a) * dy,
+                        -g * np.cos(a),
+                        physicsClientId=world.client,
+                    )
+                    world.step(int(round(cfg.tilt_test_s / dt)))
+                    world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
+                    if not self._still(start):
+                        sound = False
+                        break
+                world.restore_state(standing)
+                world.remove_state(standing)
+            if sound:
                 return True
             world.restore_state(before)
             world.set_static(body, True)
             return False
         finally:
+            world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
             world.remove_state(before)
+
+    def _still(self, poses: dict) -> bool:
+        tol = self.config.commit_tolerance_m
+        return all(translation_distance(p, self.world.pose(b)) <= tol for b, p in poses.items())
 
     def _candidates(
         self, stone: Stone, poses: list[FeasiblePose], course: int, role: str
@@ -336,7 +374,11 @@ class WallPlanner:
                 right_com=None if right is None else np.array(right.com),
             )
             inward = slopes_inward(
-                feats.top_normal, feats.top_slope_rad, self.wall.inward(feats.com, role), tol
+                feats.top_normal,
+                feats.top_slope_rad,
+                self.wall.inward(feats.com, role),
+                tol,
+                np.radians(self.config.max_top_slope_deg),
             )
             out.append(Candidate(fp, feats, inward))
         return out
