@@ -374,8 +374,10 @@ def cmd_verify(args) -> int:
         console.print(table)
         verdict = "[green]PASSED[/green]" if report.passed else "[red]FAILED[/red]"
         console.print(
-            f"{verdict}: largest displacement {report.max_displacement_m * 1000:.2f} mm (tolerance {args.tolerance_mm:g} mm)"
+            f"{verdict}: largest displacement {report.max_displacement_m * 1000:.2f} mm (tolerance {args.tolerance_mm:g} mm)",
+            soft_wrap=True,
         )
+
         if shaken:
             what = (
                 f"failed after {shaken.failure_time_s:.2f} s ({shaken.first_stone} moved > {args.tolerance_mm:g} mm)"
@@ -384,8 +386,10 @@ def cmd_verify(args) -> int:
             )
             console.print(
                 f"shake {shaken.direction} {shaken.amplitude_m * 1000:g} mm at {shaken.frequency_hz:g} Hz "
-                f"(peak {shaken.peak_acceleration_m_s2:.2f} m/s^2): {what}"
+                f"(peak {shaken.peak_acceleration_m_s2:.2f} m/s^2): {what}",
+                soft_wrap=True,
             )
+
     ok = report.passed and (shaken is None or not shaken.failed)
     return 0 if ok else 1
 
@@ -432,6 +436,9 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from drystack.planner import PlannerConfig
+
+    planner = PlannerConfig()  # the wall command's defaults are the planner's
     parser = argparse.ArgumentParser(
         prog="drystack", description=__doc__.splitlines()[0] if __doc__ else None
     )
@@ -491,23 +498,26 @@ def build_parser() -> argparse.ArgumentParser:
     wall.add_argument("--policy", choices=("hierarchical", "random"), default="hierarchical")
     wall.add_argument(
         "--sampler",
-        choices=("uniform", "flat"),
-        default="flat",
-        help="orientation sampler (the paper: uniform)",
+        choices=("uniform", "flat", "resting"),
+        default=planner.feasible.sampler,
+        help=f"orientation sampler (default {planner.feasible.sampler}; the paper: uniform)",
     )
     wall.add_argument(
-        "--orientations", type=_positive_int, default=8, help="orientations per release position"
+        "--orientations",
+        type=_positive_int,
+        default=planner.feasible.orientations_per_position,
+        help="orientations per release position",
     )
     wall.add_argument(
         "--yaw-spread",
         type=float,
-        default=30.0,
-        help="flat sampler: stones within this many degrees of the wall's direction",
+        default=planner.feasible.flat_yaw_spread_deg,
+        help="flat and resting samplers: stones within this many degrees of the wall's direction (180: any yaw)",
     )
     wall.add_argument(
         "--max-trials",
         type=_positive_int,
-        default=6,
+        default=planner.max_trials,
         help="stones tried per placement (Algorithm 3)",
     )
     wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
