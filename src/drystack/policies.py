@@ -246,10 +246,11 @@ class CostWeights:
         )
 
 
-TERM_SCALES = CostWeights(area=1e-3, kinetic_energy=1e-5, distance=0.04, deviation=1.0)
-"""Typical sizes of the weighted cost's terms on shale towers (C ~ 10 cm^2, E_kin ~ 1e-5 J,
-|r| ~ 4 cm, |n . v|^-1 ~ 1): the weights ``1 / scale`` (area: ``scale``) make every term about
-1, the starting point of the tuning and the default without tuned weights."""
+TERM_SCALES = CostWeights(area=1e-4, kinetic_energy=1e-9, distance=0.035, deviation=1.0)
+"""Typical sizes of the weighted cost's terms, measured on shale towers here: a stone on a stone
+has C ~ 1 cm^2 (7 cm^2 on the ground), E_kin ~ 1e-9 J after the feasible test, |r| ~ 3.5 cm,
+|n . v|^-1 ~ 1.05. The weights ``1 / scale`` (area: ``scale``) make every term about 1: the
+starting point of the tuning, and the default without tuned weights."""
 
 
 def unit_weights() -> CostWeights:

@@ -199,7 +199,7 @@ def cmd_bench_towers(args) -> int:
                     towers=args.tune_towers,
                     calls=args.tune_calls,
                     workers=args.workers,
-                    on_call=lambda i, w, y: update(i, args.tune_calls),
+                    on_call=lambda i, w, y: _tuning_call(update, i, args.tune_calls, w, y),
                 )
             tuned["command"] = _command(args)
             tuned["seconds"] = round(time.perf_counter() - t0, 1)
@@ -222,6 +222,8 @@ def cmd_bench_towers(args) -> int:
                     f"[{done}/{total}] {row['method']} tower {row['tower']}: {row['stones']} stones "
                     f"({row['stop_reason']}, {row['seconds']:.0f} s)",
                     highlight=False,
+                    markup=False,
+                    soft_wrap=True,
                 )
 
         from drystack.bench.towers import run_experiment
@@ -256,6 +258,20 @@ def cmd_bench_towers(args) -> int:
     for p in (out / "towers.csv", table_path, fig_path):
         console.print(f"wrote {p}")
     return 0
+
+
+def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
+    from drystack.cli import err_console
+
+    update(i, calls)
+    if not err_console.is_terminal:
+        ws = ", ".join(f"{k} {v:.3g}" for k, v in w.to_json().items())
+        err_console.print(
+            f"[tuning {i}/{calls}] {y:.2f} stones with {ws}",
+            highlight=False,
+            markup=False,
+            soft_wrap=True,
+        )
 
 
 def _command(args) -> str:
