@@ -28,6 +28,7 @@ from rich.progress import (
 from rich.table import Table
 
 from drystack import __version__
+from drystack.argtypes import positive_float, positive_int
 from drystack.errors import DrystackError, DrystackWarning
 
 console = Console()
@@ -398,26 +399,6 @@ def cmd_verify(args) -> int:
 # The parser
 
 
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {text}")
-    return v
-
-
 def add_stone_source(p: argparse.ArgumentParser) -> None:
     g = p.add_mutually_exclusive_group()
     g.add_argument(
@@ -430,7 +411,7 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--scale",
-        type=_positive_float,
+        type=positive_float,
         help="multiply mesh coordinates by this to get metres (e.g. 0.001 for mm)",
     )
 
@@ -453,14 +434,14 @@ def build_parser() -> argparse.ArgumentParser:
     from drystack.stonegen import KINDS
 
     gen.add_argument("--kind", default="shale", choices=sorted(KINDS))
-    gen.add_argument("--count", type=_positive_int, default=23)
+    gen.add_argument("--count", type=positive_int, default=23)
     gen.add_argument("--seed", type=int, default=0)
-    gen.add_argument("--friction", type=_positive_float, default=0.7)
+    gen.add_argument("--friction", type=positive_float, default=0.7)
     gen.add_argument("--out", required=True, metavar="DIR")
     gen.set_defaults(func=cmd_stones_generate)
     info = ssub.add_parser("info", help="table of a stone set: extents, mass, convex parts")
     info.add_argument("folder", metavar="DIR")
-    info.add_argument("--scale", type=_positive_float)
+    info.add_argument("--scale", type=positive_float)
     info.add_argument("--json", action="store_true")
     info.set_defaults(func=cmd_stones_info)
 
@@ -471,11 +452,11 @@ def build_parser() -> argparse.ArgumentParser:
     feas.add_argument("--stone", metavar="ID", help="which stone (default: the first)")
     feas.add_argument("--seed", type=int, default=0)
     feas.add_argument(
-        "--size", type=_positive_float, default=0.04, help="side of the square release region, m"
+        "--size", type=positive_float, default=0.04, help="side of the square release region, m"
     )
-    feas.add_argument("--grid-step", type=_positive_float, default=0.01, help="grid pitch, m")
+    feas.add_argument("--grid-step", type=positive_float, default=0.01, help="grid pitch, m")
     feas.add_argument(
-        "--orientations", type=_positive_int, default=8, help="orientations per position"
+        "--orientations", type=positive_int, default=8, help="orientations per position"
     )
     feas.add_argument("--sampler", choices=("uniform", "flat"), default="uniform")
     feas.add_argument("--json", action="store_true")
@@ -486,13 +467,13 @@ def build_parser() -> argparse.ArgumentParser:
     )
     add_stone_source(wall)
     wall.add_argument(
-        "--length", type=_positive_float, default=0.32, help="wall length, m (default 0.32)"
+        "--length", type=positive_float, default=0.32, help="wall length, m (default 0.32)"
     )
     wall.add_argument(
-        "--thickness", type=_positive_float, default=0.07, help="wall thickness, m (default 0.07)"
+        "--thickness", type=positive_float, default=0.07, help="wall thickness, m (default 0.07)"
     )
     wall.add_argument(
-        "--courses", type=_positive_int, default=4, help="number of courses (default 4)"
+        "--courses", type=positive_int, default=4, help="number of courses (default 4)"
     )
     wall.add_argument("--seed", type=int, default=0)
     wall.add_argument("--policy", choices=("hierarchical", "random"), default="hierarchical")
@@ -504,7 +485,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wall.add_argument(
         "--orientations",
-        type=_positive_int,
+        type=positive_int,
         default=planner.feasible.orientations_per_position,
         help="orientations per release position",
     )
@@ -516,7 +497,7 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wall.add_argument(
         "--max-trials",
-        type=_positive_int,
+        type=positive_int,
         default=planner.max_trials,
         help="stones tried per placement (Algorithm 3)",
     )
@@ -526,11 +507,11 @@ def build_parser() -> argparse.ArgumentParser:
 
     ver = sub.add_parser("verify", help="rebuild a plan in a fresh world and check that it stands")
     ver.add_argument("plan", metavar="PLAN")
-    ver.add_argument("--seconds", type=_positive_float, default=5.0, help="standing time, s")
-    ver.add_argument("--tolerance-mm", type=_positive_float, default=10.0)
-    ver.add_argument("--shake-mm", type=_positive_float, help="also shake the base: amplitude, mm")
-    ver.add_argument("--shake-hz", type=_positive_float, default=2.0)
-    ver.add_argument("--shake-seconds", type=_positive_float, default=5.0)
+    ver.add_argument("--seconds", type=positive_float, default=5.0, help="standing time, s")
+    ver.add_argument("--tolerance-mm", type=positive_float, default=10.0)
+    ver.add_argument("--shake-mm", type=positive_float, help="also shake the base: amplitude, mm")
+    ver.add_argument("--shake-hz", type=positive_float, default=2.0)
+    ver.add_argument("--shake-seconds", type=positive_float, default=5.0)
     ver.add_argument("--shake-direction", choices=("across", "along"), default="across")
     ver.add_argument("--json", action="store_true")
     ver.set_defaults(func=cmd_verify)

@@ -5,38 +5,10 @@ from __future__ import annotations
 import argparse
 import json
 
+from drystack.argtypes import non_negative_float, positive_float, positive_int
+
 # drystack.cli imports this module while it builds its parser, so everything of drystack's
 # (cli included) is imported inside the command functions.
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return v
-
-
-def _non_negative_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not v >= 0:
-        raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
-    return v
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {text}")
-    return v
 
 
 # ---------------------------------------------------------------------------------------------
@@ -192,11 +164,11 @@ def register(subparsers, bench_subparsers) -> None:
     )
     det.add_argument("--stone", required=True, metavar="MESH", help="the stone's pre-scanned mesh")
     det.add_argument(
-        "--scale", type=_positive_float, help="multiply mesh coordinates by this to get metres"
+        "--scale", type=positive_float, help="multiply mesh coordinates by this to get metres"
     )
     det.add_argument(
         "--cloud-scale",
-        type=_positive_float,
+        type=positive_float,
         default=1.0,
         help="multiply cloud coordinates by this to get metres (0.001 for mm)",
     )
@@ -220,17 +192,17 @@ def register(subparsers, bench_subparsers) -> None:
         ),
     )
     add_stone_source(bp)
-    bp.add_argument("--trials", type=_positive_int, default=40, help="trials per stone kind")
+    bp.add_argument("--trials", type=positive_int, default=40, help="trials per stone kind")
     bp.add_argument("--seed", type=int, default=0)
-    bp.add_argument("--views", type=_positive_int, default=6, help="camera views per detection")
+    bp.add_argument("--views", type=positive_int, default=6, help="camera views per detection")
     bp.add_argument(
         "--depth-sigma-mm",
-        type=_non_negative_float,
+        type=non_negative_float,
         default=1.0,
         help="depth noise at 0.4 m, mm (grows with depth squared)",
     )
-    bp.add_argument("--pose-error-mm", type=_non_negative_float, default=2.0)
-    bp.add_argument("--pose-error-deg", type=_non_negative_float, default=0.5)
+    bp.add_argument("--pose-error-mm", type=non_negative_float, default=2.0)
+    bp.add_argument("--pose-error-deg", type=non_negative_float, default=0.5)
     bp.add_argument("--out", metavar="FILE", help="also write the results (with every trial) here")
     bp.add_argument("--json", action="store_true")
     bp.set_defaults(func=cmd_bench_perception)
