@@ -527,6 +527,9 @@ def build_parser() -> argparse.ArgumentParser:
     from drystack.bench.commands import register as register_towers
 
     register_towers(sub, bench_sub)
+    from drystack.bench.execution import register as register_execution
+
+    register_execution(sub, bench_sub)
     return parser
 
 
