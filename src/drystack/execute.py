@@ -336,6 +336,8 @@ class StepResult:
     replan: str = "planned"
     replan_candidates: int = 0
     intended_shift_m: float = 0.0
+    arm_touched: int = 0
+    arm_penetration_m: float = 0.0
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -701,6 +703,8 @@ def execute_trial(
     replan: ReplanConfig = ReplanConfig(),
     on_step: Callable[[int, int], None] | None = None,
     frames: list | None = None,
+    arm=None,
+    on_frame: Callable[[World], None] | None = None,
 ) -> TrialResult:
     """Execute ``plan`` once in a fresh world (see the module's docstring).
 
@@ -708,6 +712,10 @@ def execute_trial(
         on_step: called with (steps done, steps) after each placement.
         frames: if given, a list that receives, after each placement, the (stone, pose, course)
             of every stone in the world (for drawing the execution).
+        arm: an :class:`~drystack.arm.ArmConfig`: a simulated Panda picks each stone from a
+            pick-up area and places it (see :mod:`drystack.arm`); None: the stone is put at its
+            release pose directly.
+        on_frame: with ``arm``, called with the world every ``arm.frame_every_steps`` steps.
     """
     t0 = time.perf_counter()
     rngs = trial_rngs(seed, trial)
@@ -719,6 +727,12 @@ def execute_trial(
         for sid in plan.stones:
             world.body(reals[sid][0])
         built: list[_Built] = []
+        robot = None
+        if arm is not None:
+            from drystack.arm import Arm
+
+            centre = np.mean([s.pose.p[:2] for s in plan.steps], axis=0)
+            robot = Arm(world, centre, arm, None if on_frame is None else lambda: on_frame(world))
         for k, step in enumerate(plan.steps):
             stone, offset = reals[step.stone]
             intended, how, tried = step.pose, "planned", 0
@@ -741,11 +755,23 @@ def execute_trial(
             aim = executed_pose(intended, draws[k])
             body = world.body(stone)
             release = aim.multiply(offset)
-            release = Pose.from_arrays(
-                release.p + [0.0, 0.0, errors.release_height_m], release.quat_xyzw
-            )
-            world.add_stone(stone, release)
-            lift = lift_clear(world, body, others, config)
+            touched, depth = 0, 0.0
+            if robot is not None:
+                log = robot.place(
+                    stone,
+                    body,
+                    release,
+                    errors.release_height_m,
+                    {b: s.step.stone for b, s in zip(others, built)},
+                )
+                lift = 0.0
+                touched, depth = len(log.touched), log.max_penetration_m
+            else:
+                release = Pose.from_arrays(
+                    release.p + [0.0, 0.0, errors.release_height_m], release.quat_xyzw
+                )
+                world.add_stone(stone, release)
+                lift = lift_clear(world, body, others, config)
             settle(world, [*others, body], config)
             final = world.pose(body).multiply(offset.inverse())
             moved = sum(
@@ -766,6 +792,8 @@ def execute_trial(
                     how,
                     tried,
                     translation_distance(intended, step.pose),
+                    touched,
+                    depth,
                 )
             )
             built.append(_Built(body, offset, step))
