@@ -200,3 +200,13 @@ def test_bench_execution_compares_open_and_closed_loop(tower_plan, tmp_path, cap
     assert set(tower["open_minus_closed"]) == {"collapse", "poor_placement"}
     md = (out / "execution.md").read_text()
     assert "open loop minus closed loop" in md and "Table 2 layout" in md
+
+
+def test_arm_places_a_tower_without_passing_through_stones(tower_plan, tmp_path):
+    from drystack.arm import ArmConfig
+    from drystack.execute import execute_trial
+
+    _, plan = tower_plan
+    result = execute_trial(plan, ErrorModel.zero(), arm=ArmConfig())
+    assert [s.outcome for s in result.steps] == ["success"] * 3
+    assert all(s.displacement_m < 0.003 and s.arm_penetration_m < 0.002 for s in result.steps)

@@ -836,6 +836,7 @@ class ExecutionReport:
     config: ExecutionConfig
     replan: ReplanConfig | None
     trials: tuple[TrialResult, ...]
+    arm: dict | None = None
 
     @property
     def by(self) -> str:
@@ -856,6 +857,7 @@ class ExecutionReport:
             "errors": self.errors.to_json(),
             "config": self.config.to_json(),
             "replan": self.replan.to_json() if self.replan else None,
+            "arm": self.arm,
             "by": self.by,
             "groups": self.groups(),
             "summary": summary(self.trials),
@@ -906,6 +908,8 @@ def summary(trials) -> dict:
         **{f"{o}_rate": (sum(s.outcome == o for s in steps) / n if n else 0.0) for o in OUTCOMES},
         "replanned": sum(s.replan == "replanned" for s in steps),
         "fallback": sum(s.replan == "fallback" for s in steps),
+        "arm_touched_placements": sum(s.arm_touched > 0 for s in steps),
+        "arm_max_penetration_m": max((s.arm_penetration_m for s in steps), default=0.0),
         "seconds": sum(t.seconds for t in trials),
     }
 
@@ -920,6 +924,7 @@ def execute(
     replan: ReplanConfig = ReplanConfig(),
     plan_name: str = "plan",
     progress: Callable[[int, int], None] | None = None,
+    arm=None,
 ) -> ExecutionReport:
     """Execute ``plan`` ``trials`` times (trial k draws its errors from (seed, k)).
 
@@ -942,6 +947,7 @@ def execute(
                 closed_loop,
                 replan,
                 on_step=None if progress is None else (lambda d, n, b=done: progress(b + d, total)),
+                arm=arm,
             )
         )
     kind = str((plan.target or {}).get("type", "wall"))
@@ -954,6 +960,7 @@ def execute(
         config,
         replan if closed_loop else None,
         tuple(results),
+        arm.to_json() if arm is not None else None,
     )
 
 
@@ -1068,6 +1075,13 @@ def markdown(report: ExecutionReport, command: str = "") -> str:
         f"{report.config.tolerance_deg:g} deg; collapse: {report.config.collapse_min_moved} or more placed stones moved. "
         "Rates with Wilson 95 % intervals.",
     ]
+    if report.arm:
+        lines += [
+            "",
+            f"Arm (simulated Panda): it touched placed stones in {s['arm_touched_placements']} of "
+            f"{s['placements']} placements; deepest arm-stone penetration "
+            f"{s['arm_max_penetration_m'] * 1000:.2f} mm.",
+        ]
     if command:
         lines += ["", f"Command: `{command}`"]
     return "\n".join(lines) + "\n"

@@ -183,6 +183,11 @@ def cmd_execute(args) -> int:
     config = config_from(args)
     mode = "closed loop" if args.closed_loop else "open loop"
     total = args.trials * max(1, len(plan.steps))
+    arm = None
+    if args.arm:
+        from drystack.arm import ArmConfig
+
+        arm = ArmConfig()
     with progress_bar(f"executing ({mode})", total) as update:
         report = execute(
             plan,
@@ -193,6 +198,7 @@ def cmd_execute(args) -> int:
             closed_loop=args.closed_loop,
             plan_name=str(args.plan),
             progress=update,
+            arm=arm,
         )
     command = " ".join(
         [
@@ -200,6 +206,7 @@ def cmd_execute(args) -> int:
             f"--trials {args.trials}",
             f"--seed {args.seed}",
             *(["--closed-loop"] if args.closed_loop else []),
+            *(["--arm"] if args.arm else []),
             *_error_flags(args),
         ]
     )
@@ -214,12 +221,15 @@ def cmd_execute(args) -> int:
 
         frames: list = []
         with progress_bar("drawing execution.gif", 1) as update:
-            execute_trial(plan, errors, config, args.seed, 0, args.closed_loop, frames=frames)
-            paths.append(
-                execution_gif(
-                    frames, out / "execution.gif", f"{Path(args.plan).parent.name} trial 1"
+            if arm is not None:
+                paths.append(arm_gif(plan, errors, config, args, out / "execution.gif"))
+            else:
+                execute_trial(plan, errors, config, args.seed, 0, args.closed_loop, frames=frames)
+                paths.append(
+                    execution_gif(
+                        frames, out / "execution.gif", f"{Path(args.plan).parent.name} trial 1"
+                    )
                 )
-            )
             update(1, 1)
     if args.json:
         print(json.dumps(_clean(data), indent=2))
@@ -253,6 +263,40 @@ def execution_gif(frames: list, path: Path, title: str) -> Path:
         images.append(Image.open(io.BytesIO(png)).convert("P", palette=Image.Palette.ADAPTIVE))
     buf = io.BytesIO()
     durations = [600] * (len(images) - 1) + [2500]
+    images[0].save(
+        buf, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
+    )
+    return atomic_write_bytes(path, buf.getvalue())
+
+
+def arm_gif(plan, errors, config, args, path: Path, every_steps: int = 80) -> Path:
+    """Trial 1 executed by the arm, drawn by PyBullet's renderer every ``every_steps`` steps."""
+    import io
+
+    import numpy as np
+    from PIL import Image
+
+    from drystack.arm import ArmConfig, render_frame
+    from drystack.execute import execute_trial
+    from drystack.fileio import atomic_write_bytes
+
+    centre = np.mean([s.pose.p[:2] for s in plan.steps], axis=0)
+    eye = (centre[0] + 0.55, centre[1] + 0.75, 0.55)
+    look = (centre[0] + 0.05, centre[1] - 0.2, 0.05)
+    images = []
+    execute_trial(
+        plan,
+        errors,
+        config,
+        args.seed,
+        0,
+        args.closed_loop,
+        arm=ArmConfig(frame_every_steps=every_steps),
+        on_frame=lambda w: images.append(Image.fromarray(render_frame(w, eye, look))),
+    )
+    images = [im.convert("P", palette=Image.Palette.ADAPTIVE) for im in images]
+    buf = io.BytesIO()
+    durations = [80] * (len(images) - 1) + [2000]
     images[0].save(
         buf, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
     )
@@ -485,6 +529,11 @@ def register(subparsers, bench_subparsers) -> None:
         help="observe the structure after each placement and re-plan the next one against it",
     )
     add_error_options(ex)
+    ex.add_argument(
+        "--arm",
+        action="store_true",
+        help="a simulated Franka Panda picks each stone from a pick-up area and places it",
+    )
     ex.add_argument("--gif", action="store_true", help="also draw trial 1 as execution.gif")
     ex.add_argument("--json", action="store_true", help="print the JSON result")
     ex.add_argument("--out", metavar="DIR", help="where to write execution.json and execution.md")
