@@ -297,7 +297,9 @@ class ReplanConfig:
     Gaussian with per-axis s.d. ``observe_translation_sd_m`` / ``observe_rotation_sd_deg`` (the
     perception benchmark's). A chosen pose is committed when the structure then stands
     ``commit_s`` with no stone moving more than ``commit_tolerance_m``; else up to
-    ``max_commits`` poses are tried, and if none stands the planned pose is executed."""
+    ``max_commits`` poses are tried. If none stands, the search is run once more over a square
+    and yaw offsets ``widen_factor`` times larger (same number of candidates); if still none
+    stands, the planned pose is executed (a ``fallback``)."""
 
     half_size_m: float = 0.006
     grid_step_m: float = 0.006
@@ -309,6 +311,7 @@ class ReplanConfig:
     commit_s: float = 1.0
     commit_tolerance_m: float = 0.003
     max_commits: int = 3
+    widen_factor: float = 2.0
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -506,7 +509,17 @@ class _Replanner:
     ) -> tuple[Pose | None, int]:
         """The re-planned pose of ``step``'s stone on the ``observed`` structure (the placed
         steps and their observed poses, in order), and how many candidates were dropped."""
+        tried = 0
+        for scale in (1.0, self.config.widen_factor):
+            found, n = self._search(step, observed, rng, scale)
+            tried += n
+            if found is not None:
+                return found, tried
+        return None, tried
+
+    def _search(self, step, observed, rng, scale: float) -> tuple[Pose | None, int]:
         cfg = self.config
+        half, pitch = cfg.half_size_m * scale, cfg.grid_step_m * scale
         stone = self.plan.stones[step.stone]
         with World(self.physics) as world:
             bodies = self._rebuild(world, observed)
@@ -514,12 +527,11 @@ class _Replanner:
             planned_of = {s.stone: s.pose for s, _ in observed}
             now = {s.stone: world.pose(b) for (s, _), b in zip(observed, bodies)}
             centre = step.pose.p[:2] + self._shift(step, observed, planned_of, now)
-            lo = centre - cfg.half_size_m
-            n = int(np.floor(2 * cfg.half_size_m / cfg.grid_step_m + 1e-9)) + 1
-            axis = np.linspace(-cfg.half_size_m, cfg.half_size_m, n) if n > 1 else np.zeros(1)
-            grid = [lo + cfg.half_size_m + np.array([dx, dy]) for dx in axis for dy in axis]
+            n = int(np.floor(2 * half / pitch + 1e-9)) + 1
+            axis = np.linspace(-half, half, n) if n > 1 else np.zeros(1)
+            grid = [centre + np.array([dx, dy]) for dx in axis for dy in axis]
             rotations = [
-                Rotation.from_euler("z", np.radians(d)) * step.pose.rotation
+                Rotation.from_euler("z", np.radians(d * scale)) * step.pose.rotation
                 for d in cfg.yaw_offsets_deg
             ]
             starts = [
