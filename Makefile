@@ -14,7 +14,7 @@ setup: $(STAMP)
 $(STAMP): pyproject.toml scripts/system-deps.sh
 	./scripts/system-deps.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev,perception]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -e '.[dev,perception,ray]'
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -8,6 +8,7 @@ import numpy as np
 import pytest
 from PIL import Image
 
+from drystack.bench.executor import Executor
 from drystack.bench.towers import (
     CSV_FIELDS,
     Experiment,
@@ -157,7 +158,25 @@ def test_two_workers_give_the_rows_of_one(shale_stones):
     exp = tiny(shale_stones)
     jobs = [exp.job(m, i) for m in ("random", "proposed") for i in range(2)]
     strip = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
-    assert strip(run_jobs(jobs, workers=2)) == strip(run_jobs(jobs, workers=1))
+    assert strip(run_jobs(jobs, 2)) == strip(run_jobs(jobs, 1))
+
+
+def test_ray_gives_the_rows_of_local(shale_stones):
+    pytest.importorskip("ray")
+    exp = tiny(shale_stones)
+    jobs = [exp.job(m, 0) for m in ("random", "proposed")]
+    strip = lambda rows: [{k: v for k, v in r.items() if k != "seconds"} for r in rows]  # noqa: E731
+    seen = []
+    on_ray = run_jobs(jobs, Executor("ray", workers=2), seen.append)
+    assert len(seen) == 2
+    assert strip(on_ray) == strip(run_jobs(jobs, 1))
+
+
+def test_an_unknown_executor_or_a_stray_address_is_refused():
+    with pytest.raises(DrystackError, match="unknown executor"):
+        Executor("dask")
+    with pytest.raises(DrystackError, match="needs --executor ray"):
+        Executor("local", address="10.0.0.1:6379")
 
 
 def rows_for(heights: dict[str, list[int]]) -> list[dict]:

@@ -296,8 +296,11 @@ def cmd_wall(args) -> int:
             sampler=args.sampler,
             orientations_per_position=args.orientations,
             flat_yaw_spread_deg=args.yaw_spread,
+            dynamics=args.dynamics,
         ),
         max_trials=args.max_trials,
+        max_candidates_per_placement=args.budget_candidates,
+        max_seconds_per_placement=args.budget_seconds,
     )
     policy = WALL_POLICIES[args.policy]()
     with progress_bar("planning the wall", 1) as update:
@@ -496,10 +499,30 @@ def build_parser() -> argparse.ArgumentParser:
         help="flat and resting samplers: stones within this many degrees of the wall's direction (180: any yaw)",
     )
     wall.add_argument(
+        "--dynamics",
+        choices=("full", "local"),
+        default=planner.feasible.dynamics,
+        help=f"stones simulated while a candidate settles: all, or those near it (default {planner.feasible.dynamics}; the paper: full)",
+    )
+    wall.add_argument(
         "--max-trials",
         type=positive_int,
         default=planner.max_trials,
         help="stones tried per placement (Algorithm 3)",
+    )
+    wall.add_argument(
+        "--budget-candidates",
+        type=positive_int,
+        default=planner.max_candidates_per_placement,
+        metavar="N",
+        help="stop a placement's trials after N candidates (default: no budget)",
+    )
+    wall.add_argument(
+        "--budget-seconds",
+        type=positive_float,
+        default=planner.max_seconds_per_placement,
+        metavar="S",
+        help="stop a placement's trials after S seconds (plans then depend on the machine's speed)",
     )
     wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
     wall.add_argument("--out", required=True, metavar="DIR")

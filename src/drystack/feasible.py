@@ -35,6 +35,13 @@ class FeasibleConfig:
     stone's thinnest extent vertical, a random yaw and a tilt of ``flat_tilt_deg`` s.d.).
     ``hold_steps = 0``, ``max_structure_shift_m = max_structure_rotation_deg = inf`` and
     ``early_exit_factor = inf`` give the paper's test exactly.
+
+    ``dynamics = "local"`` simulates, while a candidate settles, only the placed stones it can
+    affect: those whose bounding box meets the stone's bounding box at release grown by
+    ``local_reach_m`` sideways and downward (as far as an accepted stone can travel) and, with
+    ``local_supports``, the stones those touch. The rest of the structure is static, so the cost
+    of a candidate depends on its neighbourhood, not on the size of the structure. ``full``
+    simulates every placed stone (the paper).
     """
 
     grid_step_m: float = 0.01
@@ -59,12 +66,17 @@ class FeasibleConfig:
     max_structure_shift_m: float = 0.005
     max_structure_rotation_deg: float = 3.0
     early_exit_factor: float = 2.0
+    dynamics: str = "full"
+    local_reach_m: float = 0.03
+    local_supports: bool = True
 
     def __post_init__(self):
         if self.sampler not in SAMPLERS:
             raise ValueError(
                 f"unknown orientation sampler '{self.sampler}' (choose from {', '.join(SAMPLERS)})"
             )
+        if self.dynamics not in ("full", "local"):
+            raise ValueError(f"unknown dynamics '{self.dynamics}' (choose from full, local)")
         if self.grid_step_m <= 0 or self.orientations_per_position < 1:
             raise ValueError(
                 "grid_step_m must be positive and orientations_per_position at least 1"
@@ -142,12 +154,19 @@ def resting_orientations(stone: Stone) -> tuple[Rotation, np.ndarray]:
     quasi-static analysis of its convex hull about the CoM), most likely first."""
     import trimesh
 
-    hull = trimesh.convex.convex_hull(np.vstack(stone.parts))
-    transforms, probs = trimesh.poses.compute_stable_poses(
-        hull, center_mass=np.zeros(3), n_samples=1, threshold=0.0
-    )
-    probs = np.asarray(probs, dtype=float)
-    return Rotation.from_matrix(np.asarray(transforms)[:, :3, :3]), probs / probs.sum()
+    cached = _RESTING.get(stone.content_hash)
+    if cached is None:
+        hull = trimesh.convex.convex_hull(np.vstack(stone.parts))
+        transforms, probs = trimesh.poses.compute_stable_poses(
+            hull, center_mass=np.zeros(3), n_samples=1, threshold=0.0
+        )
+        probs = np.asarray(probs, dtype=float)
+        cached = (Rotation.from_matrix(np.asarray(transforms)[:, :3, :3]), probs / probs.sum())
+        _RESTING[stone.content_hash] = cached
+    return cached
+
+
+_RESTING: dict[str, tuple[Rotation, np.ndarray]] = {}
 
 
 def sample_resting(
@@ -214,6 +233,38 @@ class FeasiblePose:
     steps: int
     kinetic_energy_j: float
     structure_shift_m: float
+    dynamic: frozenset[int] | None = None
+
+
+def local_bodies(
+    stone: Stone,
+    start: Pose,
+    config: FeasibleConfig,
+    boxes: dict[int, tuple[np.ndarray, np.ndarray]],
+    touching: dict[int, set[int]],
+) -> frozenset[int]:
+    """The placed stones a candidate released at ``start`` can affect (see
+    :class:`FeasibleConfig`, ``dynamics``).
+
+    Args:
+        boxes: each placed stone's bounding box (min, max).
+        touching: each placed stone's neighbours in contact.
+    """
+    hull = start.rotation.apply(np.vstack(stone.parts)) + start.p
+    lo = hull.min(axis=0) - config.local_reach_m
+    hi = hull.max(axis=0) + [config.local_reach_m, config.local_reach_m, 0.0]
+    near = {b for b, (mn, mx) in boxes.items() if np.all(mx >= lo) and np.all(mn <= hi)}
+    if config.local_supports:
+        near |= {o for b in near for o in touching.get(b, ()) if o in boxes}
+    return frozenset(near)
+
+
+def structure_layout(
+    world: World, body: int
+) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], dict[int, set[int]]]:
+    """The bounding boxes and contact neighbours of the placed stones other than ``body``."""
+    placed = [b for b in world.placed() if b != body]
+    return {b: world.aabb(b) for b in placed}, {b: world.touching(b) for b in placed}
 
 
 def _moved_far(start: Pose, now: Pose, config: FeasibleConfig, factor: float) -> bool:
@@ -357,9 +408,9 @@ def release_poses(
     """Line 1 of Algorithm 1 and the orientations: a release pose per grid position and sample.
 
     The height puts the rotated stone ``clearance_m`` above the structure where they are
-    closest: for points spread over the stone's surface, the structure's height under each
-    point (a vertical ray) less the point's height below the CoM; the largest of these plus the
-    clearance. The stone then meets the structure after a short fall, wherever the structure is
+    closest: for points spread over the lower half of the stone's surface, the structure's
+    height under each point (a vertical ray) less the point's height below the CoM; the largest
+    of these plus the clearance. The stone then meets the structure after a short fall, wherever the structure is
     uneven, instead of dropping onto its highest point. Must be called with the stone parked.
     """
     grid = region.grid(config.grid_step_m)
@@ -371,6 +422,9 @@ def release_poses(
         xy = grid[k // n]
         rot = rotations[k]
         local = rot.apply(points)
+        # Only the lower half can be the lowest over the structure (an upper point would need
+        # the structure under it higher by the stone's half thickness): half the rays.
+        local = local[local[:, 2] <= np.median(local[:, 2])]
         below = world.heights(xy + local[:, :2])
         z = float(np.max(below - local[:, 2])) + config.clearance_m
         starts.append(Pose.from_rotation([xy[0], xy[1], z], rot))
@@ -405,14 +459,19 @@ def feasible_poses(
         world.park(body)
     structure = {b: world.pose(b) for b in world.placed() if b != body}
     starts = release_poses(world, stone, region, config, rng)
+    local = config.dynamics == "local"
+    layout = structure_layout(world, body) if local else None
     state = world.save_state()
     run = FeasibleRun(stone.id, [], starts)
     try:
         for i, start in enumerate(starts):
             # Every candidate, and a later replay by place(), starts the same way: from the saved
-            # state with the stone switched from static to dynamic (the switch itself changes
-            # the engine's state, so it must not be skipped for some candidates).
+            # state with every placed stone switched to static and the simulated ones back to
+            # dynamic, then the stone switched from static to dynamic (a switch changes the
+            # engine's state, so none may be skipped for some candidates).
             world.restore_state(state)
+            dynamic = local_bodies(stone, start, config, *layout) if local else None
+            world.set_dynamic_only(dynamic)
             world.set_static(body, False)
             out = drop_and_settle(world, body, start, config, structure)
             world.set_static(body, True)
@@ -430,12 +489,14 @@ def feasible_poses(
                         out.steps,
                         out.kinetic_energy_j,
                         out.structure_shift_m,
+                        dynamic,
                     )
                 )
             if progress is not None:
                 progress(i + 1, len(starts))
         world.restore_state(state)
     finally:
+        world.set_dynamic_only(None)
         world.remove_state(state)
     run.seconds = time.perf_counter() - t0
     return run
@@ -446,12 +507,17 @@ def place(
 ) -> Outcome:
     """Put ``stone`` into the structure at a feasible pose by replaying its drop.
 
-    The replay starts from the same structure state as the run that found it, so it ends in the
-    same pose, bit for bit; the stone then stays dynamic in the structure, as in the paper.
+    The replay starts from the same structure state as the run that found it, with the same
+    stones dynamic, so it ends in the same pose, bit for bit; then the whole structure is
+    dynamic again, and the stone stays dynamic in it, as in the paper.
     """
     body = world.body(stone)
     if not world.is_parked(body):
         world.park(body)
     structure = {b: world.pose(b) for b in world.placed() if b != body}
+    world.set_dynamic_only(pose.dynamic)
     world.set_static(body, False)
-    return drop_and_settle(world, body, pose.start, config, structure)
+    out = drop_and_settle(world, body, pose.start, config, structure)
+    if pose.dynamic is not None:
+        world.set_dynamic_only(None)
+    return out

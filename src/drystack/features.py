@@ -74,7 +74,11 @@ def top_surface(stone: Stone, pose) -> tuple[np.ndarray, float]:
 
 
 def slopes_inward(
-    top_normal, slope_rad: float, inward, flat_tolerance_rad: float, max_slope_rad: float = np.pi / 2
+    top_normal,
+    slope_rad: float,
+    inward,
+    flat_tolerance_rad: float,
+    max_slope_rad: float = np.pi / 2,
 ) -> bool:
     """Whether a top surface is flat (slope within the tolerance) or its downhill direction (the
     normal's horizontal part) points within 90 deg of the ``inward`` direction (2,), and it is no

@@ -239,6 +239,30 @@ class World:
             )
         self._static[body] = static
 
+    def set_dynamic_only(self, bodies: frozenset[int] | None) -> None:
+        """Make the placed stones in ``bodies`` dynamic and every other placed stone static;
+        ``None`` makes them all dynamic.
+
+        Every placed stone is switched to static and then, if in ``bodies``, back to dynamic, in
+        creation order, whatever its state was: a switch changes the engine's internal state,
+        so switching only those that differ would make the next simulation depend on what ran
+        before.
+        """
+        placed = self.placed()
+        for b in placed:
+            self._static[b] = False  # force the switch
+            self.set_static(b, True)
+        if bodies is None:
+            bodies = frozenset(placed)
+        for b in placed:
+            if b in bodies:
+                self.set_static(b, False)
+
+    def aabb(self, body: int) -> tuple[np.ndarray, np.ndarray]:
+        """The body's axis-aligned bounding box in the world, (min, max), m."""
+        lo, hi = self.pb.getAABB(body, -1, physicsClientId=self.client)
+        return np.asarray(lo), np.asarray(hi)
+
     def _park_pose(self, index: int) -> Pose:
         return Pose.from_arrays(PARK_ORIGIN_M + [PARK_SPACING_M * index, 0.0, 0.0], [0, 0, 0, 1])
 

@@ -39,7 +39,11 @@ class PlannerConfig:
     Beyond the paper, a chosen pose is committed only if the whole structure then stands for
     ``commit_seconds`` with no stone moving more than ``commit_tolerance_m`` (stones that pass
     the feasible test can still creep off over seconds); else up to ``max_commits`` poses of the
-    filtered set are tried."""
+    filtered set are tried.
+
+    A placement stops trying further stones once it has released ``max_candidates_per_placement``
+    candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
+    keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -54,6 +58,8 @@ class PlannerConfig:
     tilt_test_s: float = 0.5
     commit_tolerance_m: float = 0.003
     max_commits: int = 3
+    max_candidates_per_placement: int | None = None
+    max_seconds_per_placement: float | None = None
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -68,6 +74,7 @@ class PlacementRecord:
     role: str
     trials: list[dict] = field(default_factory=list)
     step: Step | None = None
+    budget_exhausted: bool = False
 
 
 class WallPlanner:
@@ -181,6 +188,7 @@ class WallPlanner:
                     "role": r.role,
                     "placed": r.step.stone if r.step else None,
                     "trials": r.trials,
+                    "budget_exhausted": r.budget_exhausted,
                 }
                 for r in self.records
             ],
@@ -235,11 +243,16 @@ class WallPlanner:
         )
         # Line 3 of Algorithm 3: a random stone; each stone is tried at most once per placement.
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
+        spent, t0 = 0, time.perf_counter()
         for trial, stone in enumerate(order[: self.config.max_trials], start=1):
+            if self._over_budget(spent, time.perf_counter() - t0):
+                record.budget_exhausted = True
+                break
             run_rng = np.random.default_rng(self.rng.integers(2**63))
             run = feasible_poses(self.world, stone, region, self.config.feasible, run_rng)
             candidates = self._candidates(stone, run.poses, course, role)
             decision = self.policy.choose(candidates, context, self.rng)
+            spent += run.tried
             trace = {
                 "stone": stone.id,
                 "candidates": run.tried,
@@ -279,6 +292,15 @@ class WallPlanner:
                 pool.pop(decision.index)
                 decision = self.policy.choose(pool, context, self.rng)
         return None
+
+    def _over_budget(self, candidates: int, seconds: float) -> bool:
+        cfg = self.config
+        return (
+            cfg.max_candidates_per_placement is not None
+            and candidates >= cfg.max_candidates_per_placement
+        ) or (
+            cfg.max_seconds_per_placement is not None and seconds >= cfg.max_seconds_per_placement
+        )
 
     def _commit(self, stone: Stone, chosen: Candidate) -> bool:
         """Place ``stone`` at the chosen pose and keep it there only if the structure is sound.

@@ -133,6 +133,7 @@ def local_pose_search(
         world.restore_state(state)
         rot = Rotation.from_euler("z", d[2]) * origin.rotation
         release = release_at(world, stone, origin.p[:2] + d[:2], rot, feasible.clearance_m)
+        world.set_dynamic_only(None)  # as feasible_poses() and place() do
         world.set_static(body, False)
         out = drop_and_settle(world, body, release, feasible, structure)
         world.set_static(body, True)

@@ -5,30 +5,12 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
+from drystack.argtypes import positive_float, positive_int
+
 # drystack.cli imports this module while it builds its parser, so everything of drystack's
-# (cli included) is imported inside the command functions.
+# (cli included) but its light argument types is imported inside the command functions.
 
 DEFAULT_WEIGHTS = Path("results/weighted_weights.json")
-
-
-def _positive_int(text: str) -> int:
-    try:
-        v = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a whole number, got '{text}'") from None
-    if v < 1:
-        raise argparse.ArgumentTypeError(f"expected at least 1, got {text}")
-    return v
-
-
-def _positive_float(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a number, got '{text}'") from None
-    if not v > 0:
-        raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
-    return v
 
 
 def _methods(spec: str) -> list[str]:
@@ -60,7 +42,9 @@ def _tower_setup(args):
     base = TowerConfig()
     config = replace(
         base,
-        feasible=replace(base.feasible, orientations_per_position=args.orientations),
+        feasible=replace(
+            base.feasible, orientations_per_position=args.orientations, dynamics=args.dynamics
+        ),
         max_trials=args.max_trials,
     )
     return tower, config
@@ -168,6 +152,7 @@ def cmd_bench_towers(args) -> int:
 
     from rich.table import Table
 
+    from drystack.bench.executor import Executor
     from drystack.bench.towers import (
         LABELS,
         PAPER_TABLE1,
@@ -180,6 +165,7 @@ def cmd_bench_towers(args) -> int:
     from drystack.cli import console, err_console, load_stones, progress_bar
     from drystack.fileio import atomic_write_json
 
+    executor = Executor(args.executor, args.workers, args.address)
     methods = _methods(args.methods)
     tower, config = _tower_setup(args)
     stones = load_stones(args)
@@ -198,7 +184,7 @@ def cmd_bench_towers(args) -> int:
                     experiment,
                     towers=args.tune_towers,
                     calls=args.tune_calls,
-                    workers=args.workers,
+                    executor=executor,
                     on_call=lambda i, w, y: _tuning_call(update, i, args.tune_calls, w, y),
                 )
             tuned["command"] = _command(args)
@@ -229,7 +215,7 @@ def cmd_bench_towers(args) -> int:
         from drystack.bench.towers import run_experiment
 
         try:
-            rows = run_experiment(experiment, methods, args.towers, out, args.workers, progress)
+            rows = run_experiment(experiment, methods, args.towers, out, executor, progress)
         except KeyboardInterrupt:
             from drystack.bench.towers import read_rows
 
@@ -291,10 +277,15 @@ def _command(args) -> str:
         f"--footprint {args.footprint:g}",
         f"--orientations {args.orientations}",
         f"--max-trials {args.max_trials}",
+        f"--dynamics {args.dynamics}",
         f"--tune-towers {args.tune_towers}",
         f"--tune-calls {args.tune_calls}",
         f"--workers {args.workers}",
     ]
+    if args.executor != "local":
+        parts.append(f"--executor {args.executor}")
+    if args.address:
+        parts.append(f"--address {args.address}")
     if args.weights:
         parts.append(f"--weights {args.weights}")
     parts.append(f"--out {args.out}")
@@ -314,18 +305,24 @@ def _note(args, rows) -> str:
 def _tower_options(p: argparse.ArgumentParser) -> None:
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
-        "--max-stones", type=_positive_int, default=12, help="stop a tower at this height"
+        "--max-stones", type=positive_int, default=12, help="stop a tower at this height"
     )
     p.add_argument(
         "--footprint",
-        type=_positive_float,
+        type=positive_float,
         default=0.02,
         help="side of the square over which each stone is released, m (default 0.02)",
     )
     p.add_argument(
-        "--orientations", type=_positive_int, default=6, help="orientations per release position"
+        "--orientations", type=positive_int, default=6, help="orientations per release position"
     )
-    p.add_argument("--max-trials", type=_positive_int, default=5, help="stones tried per placement")
+    p.add_argument("--max-trials", type=positive_int, default=5, help="stones tried per placement")
+    p.add_argument(
+        "--dynamics",
+        choices=("full", "local"),
+        default="full",
+        help="stones simulated while a candidate settles: all (default, the paper) or those near it",
+    )
     p.add_argument(
         "--weights",
         metavar="FILE",
@@ -373,14 +370,21 @@ def register(subparsers, bench_subparsers) -> None:
     )
     add_stone_source(bt)
     bt.add_argument("--methods", default="all", help="all, or a comma-separated list of methods")
-    bt.add_argument("--towers", type=_positive_int, default=150, help="towers per method")
+    bt.add_argument("--towers", type=positive_int, default=150, help="towers per method")
     _tower_options(bt)
-    bt.add_argument("--workers", type=_positive_int, default=1, help="parallel processes")
+    bt.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
     bt.add_argument(
-        "--tune-towers", type=_positive_int, default=3, help="towers per tuning evaluation"
+        "--executor",
+        choices=("local", "ray"),
+        default="local",
+        help="where towers run: local processes (default) or Ray (pip install 'drystack[ray]')",
     )
     bt.add_argument(
-        "--tune-calls", type=_positive_int, default=10, help="evaluations of the tuning"
+        "--address", metavar="ADDR", help="a running Ray cluster (default: start one here)"
     )
+    bt.add_argument(
+        "--tune-towers", type=positive_int, default=3, help="towers per tuning evaluation"
+    )
+    bt.add_argument("--tune-calls", type=positive_int, default=10, help="evaluations of the tuning")
     bt.add_argument("--out", required=True, metavar="DIR")
     bt.set_defaults(func=cmd_bench_towers)

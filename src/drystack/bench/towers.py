@@ -23,13 +23,13 @@ import io
 import math
 import zlib
 from collections.abc import Callable, Iterable
-from concurrent.futures import ProcessPoolExecutor, as_completed
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
 from drystack import __version__
+from drystack.bench.executor import Executor
 from drystack.errors import DrystackError
 from drystack.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text, sha256_bytes
 from drystack.policies import TOWER_METHODS, CostWeights, tower_policy
@@ -131,33 +131,15 @@ def run_tower(job: TowerJob) -> dict:
 
 def run_jobs(
     jobs: list[TowerJob],
-    workers: int = 1,
+    executor: Executor | int = 1,
     on_result: Callable[[dict], None] | None = None,
 ) -> list[dict]:
-    """Run towers, in this process (``workers=1``) or in a pool of processes; results in the
-    order of ``jobs`` (each is independent of the others, so the numbers are the same either
-    way). ``on_result`` is called as each finishes."""
-    results: dict[int, dict] = {}
-    if workers <= 1 or len(jobs) <= 1:
-        for k, job in enumerate(jobs):
-            results[k] = run_tower(job)
-            if on_result is not None:
-                on_result(results[k])
-    else:
-        import multiprocessing
-
-        pool = ProcessPoolExecutor(
-            max_workers=workers, mp_context=multiprocessing.get_context("spawn")
-        )
-        try:
-            futures = {pool.submit(run_tower, job): k for k, job in enumerate(jobs)}
-            for fut in as_completed(futures):
-                results[futures[fut]] = fut.result()
-                if on_result is not None:
-                    on_result(results[futures[fut]])
-        finally:
-            pool.shutdown(wait=True, cancel_futures=True)
-    return [results[k] for k in range(len(jobs))]
+    """Run towers on ``executor`` (an int: that many local processes; 1: this process); results
+    in the order of ``jobs`` (each is independent of the others, so the numbers are the same
+    either way). ``on_result`` is called as each finishes."""
+    if isinstance(executor, int):
+        executor = Executor(workers=executor)
+    return executor.map(run_tower, jobs, on_result)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -439,7 +421,7 @@ def run_experiment(
     methods: list[str],
     towers: int,
     out: Path,
-    workers: int = 1,
+    executor: Executor | int = 1,
     progress: Callable[[int, int, dict | None], None] | None = None,
 ) -> list[dict]:
     """Run (or resume) the experiment into ``out``; every finished tower is in ``towers.csv``
@@ -464,7 +446,7 @@ def run_experiment(
         if progress is not None:
             progress(finished, total, row)
 
-    run_jobs(jobs, workers, keep)
+    run_jobs(jobs, executor, keep)
     wanted = set(methods)
     return [r for r in rows if r["method"] in wanted and r["tower"] < towers]
 
@@ -538,7 +520,7 @@ def tune_weighted(
     experiment: Experiment,
     towers: int = 3,
     calls: int = 10,
-    workers: int = 1,
+    executor: Executor | int = 1,
     on_call: Callable[[int, CostWeights, float], None] | None = None,
 ) -> dict:
     """Tune the weighted cost's weights: the objective is the mean height of ``towers`` towers
@@ -552,7 +534,7 @@ def tune_weighted(
     def objective(w: CostWeights) -> float:
         tuning = replace(experiment, weights=w, local_search=False)
         jobs = [tuning.job("weighted", i, stream="tuning") for i in range(towers)]
-        return float(np.mean([r["stones"] for r in run_jobs(jobs, workers)]))
+        return float(np.mean([r["stones"] for r in run_jobs(jobs, executor)]))
 
     result = bayes_tune(
         objective, unit_weights(), calls=calls, seed=experiment.seed, on_call=on_call

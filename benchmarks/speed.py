@@ -1,0 +1,289 @@
+"""Speed benchmark (issue 7): Algorithm 1's candidates per second and acceptance on wall-like
+structures of K placed stones, full against local dynamics on the very same candidates (with
+how often they agree), for the paper's uniform orientations and the resting-orientation sampler;
+then whole walls, paper-faithful settings against fast ones, timed in the same run.
+
+    python benchmarks/speed.py [--ks 5,10,20,40] [--candidates 96] [--walls 0] [--long-wall]
+
+Prints Markdown tables and writes results/speed.json and results/speed.md.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import time
+from dataclasses import replace
+
+import numpy as np
+from common import RESULTS, build_pile, print_table, write_result
+
+from drystack.feasible import FeasibleConfig, Region, feasible_poses
+from drystack.fileio import atomic_write_json
+from drystack.geometry import rotation_angle, translation_distance
+from drystack.physics import World
+from drystack.plan import load_plan, save_plan
+from drystack.planner import PlannerConfig, plan_wall
+from drystack.stonegen import generate_mesh
+from drystack.stones import stone_from_mesh
+from drystack.targets import Wall
+from drystack.verify import verify
+
+STONE_LENGTH_M = 0.08
+
+
+def structure_length(k: int) -> float:
+    """A wall-like structure of K stones: courses of max(5, ceil(K / 3)) stones (K = 40: three
+    courses of a 1.1 m wall)."""
+    return STONE_LENGTH_M * max(5, math.ceil(k / 3))
+
+
+def candidate_runs(stones, k: int, sampler: str, dynamics: str, n: int, seed: int):
+    """Algorithm 1 for four candidate stones over the middle of the top of a K-stone structure;
+    the same structure and candidates for every ``dynamics``."""
+    rng = np.random.default_rng([seed, k])
+    with World() as world:
+        for s in stones:
+            world.body(s)
+        build_pile(world, stones, k, rng, length_m=structure_length(k))
+        world.step(480)
+        config = FeasibleConfig(
+            grid_step_m=0.02,
+            orientations_per_position=max(1, n // 16),
+            sampler=sampler,
+            dynamics=dynamics,
+        )
+        region = Region(-0.03, 0.03, 0.0, 0.0)
+        runs = []
+        for j, c in enumerate(stones[-4:]):
+            runs.append(
+                feasible_poses(world, c, region, config, np.random.default_rng([seed, k, j]))
+            )
+    return runs
+
+
+def agreement(full, local) -> dict:
+    """Decisions that agree, and how far apart the poses both accept are."""
+    same, dists, angles = 0, [], []
+    total = 0
+    for rf, rl in zip(full, local):
+        accepted_f = {p.index: p for p in rf.poses}
+        accepted_l = {p.index: p for p in rl.poses}
+        total += rf.tried
+        for i in range(rf.tried):
+            same += (i in accepted_f) == (i in accepted_l)
+            if i in accepted_f and i in accepted_l:
+                dists.append(translation_distance(accepted_f[i].pose, accepted_l[i].pose))
+                angles.append(np.degrees(rotation_angle(accepted_f[i].pose, accepted_l[i].pose)))
+    return {
+        "decisions_agree": same / total,
+        "both_accepted": len(dists),
+        "pose_diff_max_mm": 1000 * max(dists, default=0.0),
+        "pose_diff_p95_mm": 1000 * float(np.percentile(dists, 95)) if dists else 0.0,
+        "angle_diff_max_deg": max(angles, default=0.0),
+        "within_2mm_2deg": (
+            float(np.mean([(d <= 0.002 and a <= 2.0) for d, a in zip(dists, angles)]))
+            if dists
+            else 1.0
+        ),
+    }
+
+
+def summary(runs) -> dict:
+    tried = sum(r.tried for r in runs)
+    seconds = sum(r.seconds for r in runs)
+    return {
+        "candidates": tried,
+        "feasible": sum(len(r.poses) for r in runs),
+        "acceptance": sum(len(r.poses) for r in runs) / tried,
+        "ms_per_candidate": 1000 * seconds / tried,
+        "steps_per_candidate": sum(r.steps for r in runs) / tried,
+    }
+
+
+def candidates_section(stones, ks, n, seed):
+    rows, payload = [], []
+    for sampler in ("uniform", "resting"):
+        base = {}
+        for k in ks:
+            full = candidate_runs(stones, k, sampler, "full", n, seed)
+            local = candidate_runs(stones, k, sampler, "local", n, seed)
+            sf, sl, agree = summary(full), summary(local), agreement(full, local)
+            base.setdefault("full", sf["ms_per_candidate"])
+            base.setdefault("local", sl["ms_per_candidate"])
+            rec = {"k": k, "sampler": sampler, "full": sf, "local": sl, "agreement": agree}
+            payload.append(rec)
+            rows.append(
+                [
+                    k,
+                    sampler,
+                    sf["candidates"],
+                    f"{sf['ms_per_candidate']:.1f}",
+                    f"{sl['ms_per_candidate']:.1f}",
+                    f"{sf['ms_per_candidate'] / sl['ms_per_candidate']:.1f}x",
+                    f"{sl['ms_per_candidate'] / base['local']:.2f}",
+                    f"{100 * sf['acceptance']:.0f} %",
+                    f"{100 * sl['acceptance']:.0f} %",
+                    f"{100 * agree['decisions_agree']:.1f} %",
+                    f"{agree['both_accepted']}",
+                    f"{agree['pose_diff_max_mm']:.2f} / {agree['angle_diff_max_deg']:.2f}",
+                ]
+            )
+    table = print_table(
+        "Algorithm 1 on wall-like structures of K stones: full vs local dynamics, same candidates",
+        [
+            "K",
+            "sampler",
+            "candidates",
+            "ms/cand full",
+            "ms/cand local",
+            "speed-up",
+            f"local cost / K={ks[0]}",
+            "accept full",
+            "accept local",
+            "decisions agree",
+            "both accepted",
+            "max pose diff mm / deg",
+        ],
+        rows,
+    )
+    return table, payload
+
+
+SETTINGS = {
+    # The paper's Algorithm 1: uniform orientations, every placed stone simulated.
+    "paper": lambda base: replace(base, sampler="uniform", dynamics="full"),
+    # drystack's defaults.
+    "fast": lambda base: base,
+}
+
+
+def plan_one(setting: str, seed: int, wall: Wall, n_stones: int) -> dict:
+    """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
+    folder = RESULTS / "speed-runs" / f"{setting}-{wall.length_m:g}m-{wall.courses}c-seed-{seed}"
+    done = folder / "result.json"
+    if done.exists():
+        return json.loads(done.read_text())
+    stones = [
+        stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
+    ]
+    base = PlannerConfig()
+    config = replace(base, feasible=SETTINGS[setting](base.feasible))
+    t0 = time.perf_counter()
+    plan = plan_wall(stones, wall, config=config, seed=seed)
+    seconds = time.perf_counter() - t0
+    plan = load_plan(save_plan(plan, folder / "plan.json"))
+    ver = verify(plan, seconds=5.0, tolerance_m=0.01)
+    result = {
+        "setting": setting,
+        "seed": seed,
+        "length_m": wall.length_m,
+        "courses": wall.courses,
+        "stones_per_course": plan.stones_per_course(),
+        "stones": len(plan.steps),
+        "candidates": plan.metrics["candidates"],
+        "planning_seconds": seconds,
+        "seconds_per_stone": seconds / max(1, len(plan.steps)),
+        "verify_passed": ver.passed,
+        "verify_seconds": time.perf_counter() - t0 - seconds,
+    }
+    atomic_write_json(done, result)
+    return result
+
+
+def walls_section(seeds, n_stones):
+    rows, payload = [], []
+    for setting in SETTINGS:
+        res = [plan_one(setting, s, Wall(), n_stones) for s in seeds]
+        payload += res
+        total = sum(r["planning_seconds"] for r in res)
+        stones = sum(r["stones"] for r in res)
+        rows.append(
+            [
+                setting,
+                len(res),
+                " / ".join("-".join(str(n) for n in r["stones_per_course"]) for r in res),
+                f"{stones / len(res):.1f}",
+                f"{sum(r['verify_passed'] for r in res)}/{len(res)}",
+                f"{sum(r['candidates'] for r in res) / len(res):.0f}",
+                f"{total / len(res):.0f}",
+                f"{total / max(1, stones):.1f}",
+            ]
+        )
+    paper = [r for r in payload if r["setting"] == "paper"]
+    fast = [r for r in payload if r["setting"] == "fast"]
+    ratio = sum(r["planning_seconds"] for r in paper) / sum(r["planning_seconds"] for r in fast)
+    per_stone = (
+        sum(r["planning_seconds"] for r in paper) / max(1, sum(r["stones"] for r in paper))
+    ) / (sum(r["planning_seconds"] for r in fast) / max(1, sum(r["stones"] for r in fast)))
+    table = print_table(
+        f"The default wall (0.32 m, 4 courses), seeds {seeds[0]}-{seeds[-1]}: paper-faithful vs "
+        f"fast settings (fast is {ratio:.1f}x faster per wall, {per_stone:.1f}x per placed stone)",
+        [
+            "settings",
+            "walls",
+            "stones per course",
+            "stones/wall",
+            "verify",
+            "candidates/wall",
+            "s/wall",
+            "s/stone",
+        ],
+        rows,
+    )
+    return table, {"walls": payload, "speedup_per_wall": ratio, "speedup_per_stone": per_stone}
+
+
+def long_wall_section(seed: int, n_stones: int):
+    wall = Wall(length_m=1.0, courses=6)
+    r = plan_one("fast", seed, wall, n_stones)
+    table = print_table(
+        "A long wall (1 m, 6 courses), fast settings",
+        ["stones per course", "stones", "verify", "candidates", "planning s", "s/stone"],
+        [
+            [
+                "-".join(str(n) for n in r["stones_per_course"]),
+                r["stones"],
+                "passed" if r["verify_passed"] else "FAILED",
+                r["candidates"],
+                f"{r['planning_seconds']:.0f}",
+                f"{r['seconds_per_stone']:.1f}",
+            ]
+        ],
+    )
+    return table, r
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ks", default="5,10,20,40")
+    ap.add_argument("--candidates", type=int, default=96, help="candidates per (K, sampler)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--walls", type=int, default=2, help="default walls per setting (0: none)")
+    ap.add_argument("--long-wall", action="store_true", help="also plan a 1 m, 6-course wall")
+    ap.add_argument("--stones", type=int, default=24, help="stones per default wall")
+    args = ap.parse_args()
+    ks = [int(k) for k in args.ks.split(",")]
+    t0 = time.perf_counter()
+    stones = [
+        stone_from_mesh(generate_mesh("shale", args.seed, i), f"shale-{i:03d}")
+        for i in range(max(ks) + 4)
+    ]
+    tables, payload = [], {}
+    table, payload["candidates"] = candidates_section(stones, ks, args.candidates, args.seed)
+    tables.append(table)
+    if args.walls:
+        seeds = list(range(1, args.walls + 1))
+        table, payload["walls"] = walls_section(seeds, args.stones)
+        tables.append(table)
+    if args.long_wall:
+        table, payload["long_wall"] = long_wall_section(1, 4 * args.stones)
+        tables.append(table)
+    payload["seconds"] = time.perf_counter() - t0
+    path = write_result("speed", payload, "\n\n".join(tables))
+    print(f"\nwrote {path} ({payload['seconds']:.0f} s)")
+
+
+if __name__ == "__main__":
+    main()
