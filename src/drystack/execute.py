@@ -49,7 +49,13 @@ import trimesh
 from scipy.spatial.transform import Rotation
 
 from drystack.errors import DrystackError
-from drystack.feasible import FeasibleConfig, FeasiblePose, drop_and_settle
+from drystack.feasible import (
+    FeasibleConfig,
+    FeasiblePose,
+    evaluate_starts,
+    place,
+    release_pose,
+)
 from drystack.features import pose_features, slopes_inward
 from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, World
@@ -464,21 +470,6 @@ def target_of(plan: Plan) -> Wall | Tower | None:
         return cls()
 
 
-def _probe(stone: Stone, count: int = 384) -> np.ndarray:
-    hull = np.vstack(stone.parts)
-    step = max(1, len(stone.vertices) // max(1, count - len(hull)))
-    return np.vstack([hull, stone.vertices[::step]])
-
-
-def _release_at(world: World, stone: Stone, xy, rotation: Rotation, clearance_m: float) -> Pose:
-    """The feasible test's release rule: ``clearance_m`` above the structure where the rotated
-    stone comes closest to it. The stone must be parked."""
-    local = rotation.apply(_probe(stone))
-    below = world.heights(np.asarray(xy, dtype=float)[None, :2] + local[:, :2])
-    z = float(np.max(below - local[:, 2])) + clearance_m
-    return Pose.from_rotation([float(xy[0]), float(xy[1]), z], rotation)
-
-
 @dataclass
 class _Built:
     """A stone in the execution world: its body, the real stone's offset, its plan step."""
@@ -535,35 +526,14 @@ class _Replanner:
                 for d in cfg.yaw_offsets_deg
             ]
             starts = [
-                _release_at(world, stone, xy, r, self.feasible.clearance_m)
+                release_pose(world, stone, xy, r, self.feasible.clearance_m)
                 for xy in grid
                 for r in rotations
             ]
-            structure = {b: world.pose(b) for b in bodies}
             placed = self._placed_records(world, observed, bodies)
+            poses = evaluate_starts(world, stone, starts, self.feasible).poses
             state = world.save_state()
-            poses: list[FeasiblePose] = []
             try:
-                for i, start in enumerate(starts):
-                    world.restore_state(state)
-                    world.set_static(body, False)
-                    out = drop_and_settle(world, body, start, self.feasible, structure)
-                    world.set_static(body, True)
-                    if out.accepted:
-                        poses.append(
-                            FeasiblePose(
-                                stone.id,
-                                i,
-                                start,
-                                out.pose,
-                                out.contacts,
-                                out.touching,
-                                out.steps,
-                                out.kinetic_energy_j,
-                                out.structure_shift_m,
-                            )
-                        )
-                world.restore_state(state)
                 candidates, context, policy = self._candidates(world, stone, step, poses, placed)
                 pool = list(candidates)
                 decision = policy.choose(pool, context, rng)
@@ -675,10 +645,7 @@ class _Replanner:
         moved more than ``commit_tolerance_m``. Leaves the world in ``state``."""
         try:
             world.restore_state(state)
-            world.set_static(body, False)
-            drop_and_settle(
-                world, body, fp.start, self.feasible, {b: world.pose(b) for b in bodies}
-            )
+            place(world, world.stone_of(body), fp, self.feasible)  # an exact replay
             start = {b: world.pose(b) for b in [*bodies, body]}
             world.step(int(round(self.config.commit_s / self.physics.timestep_s)))
             return all(

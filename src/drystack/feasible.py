@@ -416,19 +416,26 @@ def release_poses(
     grid = region.grid(config.grid_step_m)
     n = config.orientations_per_position
     rotations = SAMPLERS[config.sampler](rng, stone, len(grid) * n, config)
-    points = _surface_probe(stone)
-    starts = []
-    for k in range(len(grid) * n):
-        xy = grid[k // n]
-        rot = rotations[k]
-        local = rot.apply(points)
-        # Only the lower half can be the lowest over the structure (an upper point would need
-        # the structure under it higher by the stone's half thickness): half the rays.
-        local = local[local[:, 2] <= np.median(local[:, 2])]
-        below = world.heights(xy + local[:, :2])
-        z = float(np.max(below - local[:, 2])) + config.clearance_m
-        starts.append(Pose.from_rotation([xy[0], xy[1], z], rot))
-    return starts
+    return [
+        release_pose(world, stone, grid[k // n], rotations[k], config.clearance_m)
+        for k in range(len(grid) * n)
+    ]
+
+
+def release_pose(
+    world: World, stone: Stone, xy: np.ndarray, rotation: Rotation, clearance_m: float
+) -> Pose:
+    """The release pose of the stone turned by ``rotation`` over ``xy`` (2,): ``clearance_m``
+    above the structure where they come closest (see :func:`release_poses`). The stone must be
+    parked."""
+    local = rotation.apply(_surface_probe(stone))
+    # Only the lower half can be the lowest over the structure (an upper point would need the
+    # structure under it higher by the stone's half thickness): half the rays.
+    local = local[local[:, 2] <= np.median(local[:, 2])]
+    xy = np.asarray(xy, dtype=float)[:2]
+    below = world.heights(xy[None, :] + local[:, :2])
+    z = float(np.max(below - local[:, 2])) + clearance_m
+    return Pose.from_rotation([float(xy[0]), float(xy[1]), z], rotation)
 
 
 def _surface_probe(stone: Stone, count: int = 384) -> np.ndarray:
@@ -454,15 +461,31 @@ def feasible_poses(
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     t0 = time.perf_counter()
-    body = world.body(stone)
-    if not world.is_parked(body):
-        world.park(body)
+    _park(world, stone)
+    run = evaluate_starts(
+        world, stone, release_poses(world, stone, region, config, rng), config, progress
+    )
+    run.seconds = time.perf_counter() - t0
+    return run
+
+
+def evaluate_starts(
+    world: World,
+    stone: Stone,
+    starts: list[Pose],
+    config: FeasibleConfig = FeasibleConfig(),
+    progress: Callable[[int, int], None] | None = None,
+) -> FeasibleRun:
+    """Lines 2-19 of Algorithm 1 for given release poses: release the stone at each, keep the
+    poses where it stays. The structure is left as it was; a kept pose's ``index`` is its
+    position in ``starts``."""
+    t0 = time.perf_counter()
+    body = _park(world, stone)
     structure = {b: world.pose(b) for b in world.placed() if b != body}
-    starts = release_poses(world, stone, region, config, rng)
     local = config.dynamics == "local"
     layout = structure_layout(world, body) if local else None
     state = world.save_state()
-    run = FeasibleRun(stone.id, [], starts)
+    run = FeasibleRun(stone.id, [], list(starts))
     try:
         for i, start in enumerate(starts):
             # Every candidate, and a later replay by place(), starts the same way: from the saved
@@ -502,6 +525,13 @@ def feasible_poses(
     return run
 
 
+def _park(world: World, stone: Stone) -> int:
+    body = world.body(stone)
+    if not world.is_parked(body):
+        world.park(body)
+    return body
+
+
 def place(
     world: World, stone: Stone, pose: FeasiblePose, config: FeasibleConfig = FeasibleConfig()
 ) -> Outcome:
@@ -511,9 +541,7 @@ def place(
     stones dynamic, so it ends in the same pose, bit for bit; then the whole structure is
     dynamic again, and the stone stays dynamic in it, as in the paper.
     """
-    body = world.body(stone)
-    if not world.is_parked(body):
-        world.park(body)
+    body = _park(world, stone)
     structure = {b: world.pose(b) for b in world.placed() if b != body}
     world.set_dynamic_only(pose.dynamic)
     world.set_static(body, False)

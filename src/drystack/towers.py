@@ -24,9 +24,16 @@ from scipy.spatial.transform import Rotation
 
 from drystack import __version__
 from drystack.errors import DrystackError
-from drystack.feasible import FeasibleConfig, FeasiblePose, drop_and_settle, feasible_poses, place
+from drystack.feasible import (
+    FeasibleConfig,
+    FeasiblePose,
+    evaluate_starts,
+    feasible_poses,
+    place,
+    release_pose,
+)
 from drystack.features import Features, pose_features
-from drystack.geometry import Pose, translation_distance
+from drystack.geometry import translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, CostPolicy, PlacementContext, Policy, TowerFilter
@@ -82,23 +89,6 @@ class TowerConfig:
         return asdict(self)
 
 
-def _probe(stone: Stone, count: int = 384) -> np.ndarray:
-    """About ``count`` points of the stone's surface (hull vertices first), stone frame."""
-    hull = np.vstack(stone.parts)
-    step = max(1, len(stone.vertices) // max(1, count - len(hull)))
-    return np.vstack([hull, stone.vertices[::step]])
-
-
-def release_at(world: World, stone: Stone, xy, rotation: Rotation, clearance_m: float) -> Pose:
-    """A release pose at ``xy`` (2,) with ``rotation``, ``clearance_m`` above the structure
-    where they are closest (the rule of the feasible test's release poses). The stone must be
-    parked."""
-    local = rotation.apply(_probe(stone))
-    below = world.heights(np.asarray(xy)[None, :2] + local[:, :2])
-    z = float(np.max(below - local[:, 2])) + clearance_m
-    return Pose.from_rotation([float(xy[0]), float(xy[1]), z], rotation)
-
-
 def local_pose_search(
     world: World,
     stone: Stone,
@@ -119,68 +109,42 @@ def local_pose_search(
     trace = {"evaluations": 0, "cost_before": f0, "cost_after": f0, "improved": False}
     if config.iterations < 1 or not np.isfinite(f0):
         return start, trace
-    body = world.body(stone)
-    if not world.is_parked(body):
-        world.park(body)
-    structure = {b: world.pose(b) for b in world.placed() if b != body}
-    state = world.save_state()
     origin = start.pose.start
     scale = np.array([config.fd_step_m, config.fd_step_m, config.fd_step_rad])
     move = np.array([config.move_m, config.move_m, config.move_rad]) / scale
 
     def drop(u: np.ndarray) -> tuple[float, Candidate | None]:
         d = u * scale
-        world.restore_state(state)
         rot = Rotation.from_euler("z", d[2]) * origin.rotation
-        release = release_at(world, stone, origin.p[:2] + d[:2], rot, feasible.clearance_m)
-        world.set_dynamic_only(None)  # as feasible_poses() and place() do
-        world.set_static(body, False)
-        out = drop_and_settle(world, body, release, feasible, structure)
-        world.set_static(body, True)
+        release = release_pose(world, stone, origin.p[:2] + d[:2], rot, feasible.clearance_m)
+        run = evaluate_starts(world, stone, [release], feasible)
         trace["evaluations"] += 1
-        if not out.accepted:
-            return np.inf, None
-        fp = FeasiblePose(
-            stone.id,
-            -1,
-            release,
-            out.pose,
-            out.contacts,
-            out.touching,
-            out.steps,
-            out.kinetic_energy_j,
-            out.structure_shift_m,
-        )
-        cand = evaluate(fp)
+        cand = evaluate(run.poses[0]) if run.poses else None
         return (np.inf, None) if cand is None else (cost(cand.features), cand)
 
     u, f, best = np.zeros(3), f0, start
-    try:
-        for _ in range(config.iterations):
-            g = np.zeros(3)
-            for k in range(3):
-                e = np.eye(3)[k]
-                fk, _ = drop(u + e)
-                if np.isfinite(fk):
-                    g[k] = fk - f
-                else:
-                    fb, _ = drop(u - e)
-                    g[k] = f - fb if np.isfinite(fb) else 0.0
-            norm = float(np.linalg.norm(g))
-            if norm == 0.0:
-                break
-            step = move * (-g / norm)
-            for _ in range(config.backtracks + 1):
-                fn, cn = drop(u + step)
-                if cn is not None and fn < f:
-                    u, f, best = u + step, fn, cn
-                    break
-                step = step / 2
+    for _ in range(config.iterations):
+        g = np.zeros(3)
+        for k in range(3):
+            e = np.eye(3)[k]
+            fk, _ = drop(u + e)
+            if np.isfinite(fk):
+                g[k] = fk - f
             else:
+                fb, _ = drop(u - e)
+                g[k] = f - fb if np.isfinite(fb) else 0.0
+        norm = float(np.linalg.norm(g))
+        if norm == 0.0:
+            break
+        step = move * (-g / norm)
+        for _ in range(config.backtracks + 1):
+            fn, cn = drop(u + step)
+            if cn is not None and fn < f:
+                u, f, best = u + step, fn, cn
                 break
-    finally:
-        world.restore_state(state)
-        world.remove_state(state)
+            step = step / 2
+        else:
+            break
     trace["cost_after"] = f
     trace["improved"] = bool(f < f0)
     return best, trace
