@@ -2,10 +2,11 @@
 
 Definitions the paper leaves open, closed here (DESIGN.md):
 
-- *Support polygon*: the contact points gathered over the feasible test's last steps (Bullet
-  keeps at most four per body pair, so ten steps are pooled, as in the paper), reduced to 2-D by
-  PCA; its area is the area of their convex hull, its normal ``n`` the direction of least
-  variance (pointing up).
+- *Support polygon*: with ``support.method = "contacts"``, the contact points gathered over the
+  feasible test's last steps (Bullet keeps at most four per body pair, so ten steps are pooled,
+  as in the paper); with ``"geometric"``, the stone's surface points within a gap of the
+  structure (:mod:`drystack.support`). Either set is reduced to 2-D by PCA; its area is the
+  area of their convex hull, its normal ``n`` the direction of least variance (pointing up).
 - *Thrust line* ``v``: the unit vector from the support polygon's centroid to the stone's centre
   of mass. ``|n . v|`` is 1 when the weight acts straight through the support.
 - *Top surface*: the stone's upward-facing faces (normal within 70 deg of +z) above its centre
@@ -25,6 +26,7 @@ import numpy as np
 from drystack.feasible import FeasiblePose
 from drystack.geometry import support_polygon
 from drystack.stones import Stone
+from drystack.support import SupportConfig, support_patch, world_structure
 
 TOP_FACE_MAX_TILT_DEG = 70.0
 
@@ -107,6 +109,8 @@ def pose_features(
     previous_com: np.ndarray | None = None,
     left_com: np.ndarray | None = None,
     right_com: np.ndarray | None = None,
+    support: SupportConfig = SupportConfig(),
+    world=None,
 ) -> Features:
     """The features of a feasible pose.
 
@@ -115,16 +119,27 @@ def pose_features(
         placed_com: CoM positions of the placed stones, by body (for interlocking).
         previous_com, left_com, right_com: CoMs of the previously placed stone and of the
             course neighbours, when there are any.
+        support: how the support polygon is measured (contact points or geometry).
+        world: the :class:`~drystack.physics.World` whose placed stones are the structure;
+            needed for ``support.method == "geometric"``.
     """
     com = fp.pose.p
-    pts = np.array([c.point for c in fp.contacts]) if fp.contacts else np.zeros((0, 3))
-    poly = support_polygon(pts)
+    if support.method == "geometric":
+        if world is None:
+            raise ValueError("geometric support features need the world (pass world=)")
+        structure = world_structure(world, world.body_of(stone.id))
+        poly = support_patch(stone, fp.pose, structure, ground=ground, config=support).polygon
+    else:
+        pts = np.array([c.point for c in fp.contacts]) if fp.contacts else np.zeros((0, 3))
+        poly = support_polygon(pts)
     if poly is None:
         area, normal, centroid = 0.0, np.array([0.0, 0.0, 1.0]), com.copy()
     else:
         area, centroid = poly.area, poly.centroid
         normal = poly.normal
-        if poly.area == 0.0 and fp.contacts:  # too few points for a plane: use the contact normals
+        if (
+            poly.area == 0.0 and fp.contacts and support.method == "contacts"
+        ):  # too few points for a plane: use the contact normals
             normal = np.mean([c.normal for c in fp.contacts], axis=0)
             normal = normal / (np.linalg.norm(normal) + 1e-15)
     v = com - centroid

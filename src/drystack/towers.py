@@ -38,6 +38,7 @@ from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, CostPolicy, PlacementContext, Policy, TowerFilter
 from drystack.stones import Stone
+from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower
 
 Progress = Callable[[int, int, str], None]
@@ -84,6 +85,7 @@ class TowerConfig:
     commit_tolerance_m: float = 0.003
     max_commits: int = 3
     local_search: LocalSearchConfig = field(default_factory=LocalSearchConfig)
+    support: SupportConfig = field(default_factory=SupportConfig)
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -298,6 +300,8 @@ class TowerPlanner:
             ground=world.ground,
             placed_com={p.body: np.array(p.com) for p in self.placed},
             previous_com=self.tower.base if top is None else np.array(top.com),
+            support=self.config.support,
+            world=world,
         )
         return Candidate(fp, feats, True)
 

@@ -32,6 +32,7 @@ def _tower_setup(args):
     from dataclasses import replace
 
     from drystack.errors import DrystackError
+    from drystack.support import SupportConfig
     from drystack.targets import Tower
     from drystack.towers import TowerConfig
 
@@ -46,6 +47,7 @@ def _tower_setup(args):
             base.feasible, orientations_per_position=args.orientations, dynamics=args.dynamics
         ),
         max_trials=args.max_trials,
+        support=SupportConfig(method=args.support),
     )
     return tower, config
 
@@ -278,6 +280,7 @@ def _command(args) -> str:
         f"--orientations {args.orientations}",
         f"--max-trials {args.max_trials}",
         f"--dynamics {args.dynamics}",
+        f"--support {args.support}",
         f"--tune-towers {args.tune_towers}",
         f"--tune-calls {args.tune_calls}",
         f"--workers {args.workers}",
@@ -303,6 +306,8 @@ def _note(args, rows) -> str:
 
 
 def _tower_options(p: argparse.ArgumentParser) -> None:
+    from drystack.support import SUPPORT_METHODS, SupportConfig
+
     p.add_argument("--seed", type=int, default=0)
     p.add_argument(
         "--max-stones", type=positive_int, default=12, help="stop a tower at this height"
@@ -322,6 +327,13 @@ def _tower_options(p: argparse.ArgumentParser) -> None:
         choices=("full", "local"),
         default="full",
         help="stones simulated while a candidate settles: all (default, the paper) or those near it",
+    )
+    p.add_argument(
+        "--support",
+        choices=SUPPORT_METHODS,
+        default=SupportConfig().method,
+        help="support polygon from the engine's contact points (the paper) or from geometry: "
+        f"the stone's surface within 1 mm of the structure (default {SupportConfig().method})",
     )
     p.add_argument(
         "--weights",
