@@ -244,13 +244,16 @@ class World:
         ``None`` makes them all dynamic.
 
         Every placed stone is switched to static and then, if in ``bodies``, back to dynamic, in
-        creation order, whatever its state was: a switch changes the engine's internal state,
-        so switching only those that differ would make the next simulation depend on what ran
-        before.
+        creation order, whatever its state was: a switch re-inserts the body into the engine's
+        collision world, and the order of insertion orders the contact pairs, so switching only
+        those that differ would make the next simulation depend on what ran before.
         """
         placed = self.placed()
+        # The engine ignores a switch to the state a body is already in, so make every stone
+        # dynamic first: then each one really is switched to static, in creation order.
         for b in placed:
-            self._static[b] = False  # force the switch
+            self.set_static(b, False)
+        for b in placed:
             self.set_static(b, True)
         if bodies is None:
             bodies = frozenset(placed)
