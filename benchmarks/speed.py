@@ -154,14 +154,17 @@ def candidates_section(stones, ks, n, seed):
 SETTINGS = {
     # The paper's Algorithm 1: uniform orientations, every placed stone simulated.
     "paper": lambda base: replace(base, sampler="uniform", dynamics="full"),
-    # drystack's defaults.
-    "fast": lambda base: base,
+    # drystack's flat orientations, every placed stone simulated.
+    "flat, full": lambda base: replace(base, sampler="flat", dynamics="full"),
+    # drystack's flat orientations, local dynamics.
+    "fast": lambda base: replace(base, sampler="flat", dynamics="local"),
 }
 
 
 def plan_one(setting: str, seed: int, wall: Wall, n_stones: int) -> dict:
     """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
-    folder = RESULTS / "speed-runs" / f"{setting}-{wall.length_m:g}m-{wall.courses}c-seed-{seed}"
+    name = setting.replace(", ", "-")
+    folder = RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-seed-{seed}"
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())

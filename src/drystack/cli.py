@@ -280,6 +280,7 @@ def cmd_wall(args) -> int:
 
     from drystack.planner import PlannerConfig, plan_wall
     from drystack.policies import WALL_POLICIES
+    from drystack.support import SupportConfig
     from drystack.targets import Wall
 
     out = Path(args.out)
@@ -298,6 +299,7 @@ def cmd_wall(args) -> int:
             flat_yaw_spread_deg=args.yaw_spread,
             dynamics=args.dynamics,
         ),
+        support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
@@ -503,6 +505,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("full", "local"),
         default=planner.feasible.dynamics,
         help=f"stones simulated while a candidate settles: all, or those near it (default {planner.feasible.dynamics}; the paper: full)",
+    )
+    wall.add_argument(
+        "--support",
+        choices=("contacts", "geometric"),
+        default=planner.support.method,
+        help="support polygon from the engine's contact points (the paper) or from geometry: "
+        f"the stone's surface within 1 mm of the structure (default {planner.support.method})",
     )
     wall.add_argument(
         "--max-trials",

@@ -24,6 +24,7 @@ from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone
+from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Wall
 
 Progress = Callable[[int, int, str], None]
@@ -50,6 +51,7 @@ class PlannerConfig:
     )
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    support: SupportConfig = field(default_factory=SupportConfig)
     max_trials: int = 8
     flat_tolerance_deg: float = 5.0
     max_top_slope_deg: float = 15.0
@@ -394,6 +396,8 @@ class WallPlanner:
                 previous_com=previous,
                 left_com=None if left is None else np.array(left.com),
                 right_com=None if right is None else np.array(right.com),
+                support=self.config.support,
+                world=self.world,
             )
             inward = slopes_inward(
                 feats.top_normal,
