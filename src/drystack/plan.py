@@ -19,7 +19,7 @@ import trimesh
 
 from drystack import __version__
 from drystack.errors import DrystackError
-from drystack.fileio import atomic_write_json, atomic_write_text, sha256_bytes
+from drystack.fileio import atomic_write_json, atomic_write_text, json_ready, sha256_bytes
 from drystack.geometry import Pose
 from drystack.stones import Stone, obj_text, stone_in_own_frame
 
@@ -89,19 +89,6 @@ def _stone_record(stone: Stone, mesh_rel: str, mesh_sha: str) -> dict:
     }
 
 
-def _clean(obj):
-    """JSON-ready: numpy scalars to Python, non-finite floats to None."""
-    if isinstance(obj, dict):
-        return {str(k): _clean(v) for k, v in obj.items()}
-    if isinstance(obj, list | tuple):
-        return [_clean(v) for v in obj]
-    if isinstance(obj, np.generic):
-        obj = obj.item()
-    if isinstance(obj, float) and not math.isfinite(obj):
-        return None
-    return obj
-
-
 def write_stone_meshes(stones: list[Stone], folder: Path) -> dict[str, tuple[str, str]]:
     """Write each stone's mesh (CoM frame) as ``folder/stones/<id>.obj``; {id: (relative path, sha256)}."""
     out = {}
@@ -131,7 +118,7 @@ def save_plan(plan: Plan, path: str | Path) -> Path:
         "unplaced": list(plan.unplaced),
         "metrics": plan.metrics,
     }
-    return atomic_write_json(path, _clean(data))
+    return atomic_write_json(path, json_ready(data))
 
 
 def _need(d: dict, key: str, kind, where: str):

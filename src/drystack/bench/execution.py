@@ -175,7 +175,7 @@ def cmd_execute(args) -> int:
 
     from drystack.cli import console, progress_bar
     from drystack.execute import execute, markdown
-    from drystack.fileio import atomic_write_json, atomic_write_text
+    from drystack.fileio import atomic_write_json, atomic_write_text, json_ready
     from drystack.plan import load_plan
 
     plan = load_plan(args.plan)
@@ -213,7 +213,7 @@ def cmd_execute(args) -> int:
     out = Path(args.out) if args.out else Path(args.plan).parent / "execution"
     data = report.to_json() | {"command": command}
     paths = [
-        atomic_write_json(out / "execution.json", _clean(data)),
+        atomic_write_json(out / "execution.json", json_ready(data)),
         atomic_write_text(out / "execution.md", markdown(report, command)),
     ]
     if args.gif:
@@ -232,7 +232,7 @@ def cmd_execute(args) -> int:
                 )
             update(1, 1)
     if args.json:
-        print(json.dumps(_clean(data), indent=2))
+        print(json.dumps(json_ready(data), indent=2))
         return 0
     console.print(markdown(report, command), markup=False, highlight=False, soft_wrap=True)
     for p in paths:
@@ -301,12 +301,6 @@ def arm_gif(plan, errors, config, args, path: Path, every_steps: int = 80) -> Pa
         buf, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
     )
     return atomic_write_bytes(path, buf.getvalue())
-
-
-def _clean(obj):
-    from drystack.plan import _clean as clean
-
-    return clean(obj)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -451,7 +445,7 @@ def cmd_bench_execution(args) -> int:
 
     from drystack.cli import console, err_console, progress_bar
     from drystack.errors import DrystackError
-    from drystack.fileio import atomic_write_json, atomic_write_text
+    from drystack.fileio import atomic_write_json, atomic_write_text, json_ready
     from drystack.plan import load_plan
 
     plans = []
@@ -492,7 +486,7 @@ def cmd_bench_execution(args) -> int:
     data, md = bench_report(results, command, seconds)
     out = Path(args.out)
     paths = [
-        atomic_write_json(out / "execution.json", _clean(data)),
+        atomic_write_json(out / "execution.json", json_ready(data)),
         atomic_write_text(out / "execution.md", md),
     ]
     console.print(md, markup=False, highlight=False, soft_wrap=True)
