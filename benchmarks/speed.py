@@ -3,9 +3,10 @@ structures of K placed stones, full against local dynamics on the very same cand
 how often they agree), for the paper's uniform orientations and the resting-orientation sampler;
 then whole walls, paper-faithful settings against fast ones, timed in the same run.
 
-    python benchmarks/speed.py [--ks 5,10,20,40] [--candidates 96] [--walls 0] [--long-wall]
+    python benchmarks/speed.py [--ks 5,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
 
-Prints Markdown tables and writes results/speed.json and results/speed.md.
+Prints Markdown tables and writes results/speed.json and results/speed.md. Resumable: the
+candidate runs and every wall are kept in results/speed-runs/ and not run again.
 """
 
 from __future__ import annotations
@@ -161,7 +162,7 @@ SETTINGS = {
 }
 
 
-def plan_one(setting: str, seed: int, wall: Wall, n_stones: int) -> dict:
+def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | None = None) -> dict:
     """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
     name = setting.replace(", ", "-")
     folder = RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-seed-{seed}"
@@ -172,7 +173,9 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int) -> dict:
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
     base = PlannerConfig()
-    config = replace(base, feasible=SETTINGS[setting](base.feasible))
+    config = replace(
+        base, feasible=SETTINGS[setting](base.feasible), max_candidates_per_placement=budget
+    )
     t0 = time.perf_counter()
     plan = plan_wall(stones, wall, config=config, seed=seed)
     seconds = time.perf_counter() - t0
@@ -238,11 +241,12 @@ def walls_section(seeds, n_stones):
     return table, {"walls": payload, "speedup_per_wall": ratio, "speedup_per_stone": per_stone}
 
 
-def long_wall_section(seed: int, n_stones: int):
+def long_wall_section(seed: int, n_stones: int, budget: int):
     wall = Wall(length_m=1.0, courses=6)
-    r = plan_one("fast", seed, wall, n_stones)
+    r = plan_one("fast", seed, wall, n_stones, budget)
     table = print_table(
-        "A long wall (1 m, 6 courses), fast settings",
+        f"A long wall (1 m, 6 courses, seed {seed}), fast settings, a budget of {budget} "
+        "candidates per placement",
         ["stones per course", "stones", "verify", "candidates", "planning s", "s/stone"],
         [
             [
@@ -266,6 +270,9 @@ def main() -> None:
     ap.add_argument("--walls", type=int, default=2, help="default walls per setting (0: none)")
     ap.add_argument("--long-wall", action="store_true", help="also plan a 1 m, 6-course wall")
     ap.add_argument("--stones", type=int, default=24, help="stones per default wall")
+    ap.add_argument(
+        "--long-wall-budget", type=int, default=480, help="candidates per placement, long wall"
+    )
     args = ap.parse_args()
     ks = [int(k) for k in args.ks.split(",")]
     t0 = time.perf_counter()
@@ -274,14 +281,21 @@ def main() -> None:
         for i in range(max(ks) + 4)
     ]
     tables, payload = [], {}
-    table, payload["candidates"] = candidates_section(stones, ks, args.candidates, args.seed)
+    cached = RESULTS / "speed-runs" / f"candidates-{args.ks}-{args.candidates}-{args.seed}.json"
+    if cached.exists():
+        kept = json.loads(cached.read_text())
+        table, payload["candidates"] = kept["table"], kept["runs"]
+        print(table)
+    else:
+        table, payload["candidates"] = candidates_section(stones, ks, args.candidates, args.seed)
+        atomic_write_json(cached, {"table": table, "runs": payload["candidates"]})
     tables.append(table)
     if args.walls:
         seeds = list(range(1, args.walls + 1))
         table, payload["walls"] = walls_section(seeds, args.stones)
         tables.append(table)
     if args.long_wall:
-        table, payload["long_wall"] = long_wall_section(1, 4 * args.stones)
+        table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget)
         tables.append(table)
     payload["seconds"] = time.perf_counter() - t0
     path = write_result("speed", payload, "\n\n".join(tables))
