@@ -9,6 +9,7 @@ from drystack.errors import DrystackError
 from drystack.feasible import FeasibleConfig
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
+from drystack.policies import Decision, Policy
 from drystack.targets import Wall
 from drystack.verify import verify
 
@@ -63,3 +64,25 @@ def test_wall_inward_direction_points_to_the_interior():
     assert np.allclose(w.inward((0.28, 0.0, 0.0), "corner"), [-1, 0])
     assert np.allclose(w.inward((0.15, 0.01, 0.0), "middle"), [0, -1])
     assert np.allclose(w.inward((0.15, 0.0, 0.0), "middle"), [0, 0])
+
+
+class _RefuseAll(Policy):
+    """Chooses nothing: every trial of every placement fails, so trials run until a limit."""
+
+    name = "refuse-all"
+
+    def choose(self, candidates, context, rng):
+        return Decision(None, {"X_F": len(candidates)})
+
+
+def test_a_candidate_budget_stops_a_placement_after_the_trial_that_spends_it(shale_stones):
+    from dataclasses import replace
+
+    def trials(budget):
+        config = replace(CONFIG, max_candidates_per_placement=budget)
+        plan = plan_wall(shale_stones, WALL, _RefuseAll(), config, seed=4)
+        return [(len(r["trials"]), r["budget_exhausted"]) for r in plan.metrics["placements"]]
+
+    assert trials(None) and all(t == (CONFIG.max_trials, False) for t in trials(None))
+    # each trial releases more than one candidate: a budget of 1 allows exactly one trial
+    assert trials(1) and all(t == (1, True) for t in trials(1))

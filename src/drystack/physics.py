@@ -244,13 +244,15 @@ class World:
         ``None`` makes them all dynamic.
 
         Every placed stone is switched to static and then, if in ``bodies``, back to dynamic, in
-        creation order, whatever its state was: a switch re-inserts the body into the engine's
-        collision world, and the order of insertion orders the contact pairs, so switching only
-        those that differ would make the next simulation depend on what ran before.
+        creation order, whatever its state was. Switching only those that differ made a
+        candidate's outcome depend on the candidates before it (a wall plan's replay diverged);
+        so did re-sending "static" to a stone already static. Our reading: a real switch
+        re-inserts the body into Bullet's collision world, whose insertion order orders the
+        contact pairs, and a switch to the state a body is in does nothing.
         """
         placed = self.placed()
-        # The engine ignores a switch to the state a body is already in, so make every stone
-        # dynamic first: then each one really is switched to static, in creation order.
+        # Make every stone dynamic first, so that each one really changes state when switched
+        # to static, in creation order.
         for b in placed:
             self.set_static(b, False)
         for b in placed:

@@ -8,7 +8,7 @@ from pathlib import Path
 from drystack.argtypes import positive_float, positive_int
 
 # drystack.cli imports this module while it builds its parser, so everything of drystack's
-# (cli included) but its light argument types is imported inside the command functions.
+# (cli included) is imported inside the command functions; only the light argtypes is not.
 
 DEFAULT_WEIGHTS = Path("results/weighted_weights.json")
 
