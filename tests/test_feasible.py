@@ -73,8 +73,10 @@ def test_placing_a_feasible_pose_replays_it_exactly_and_the_structure_is_restore
             flat,
             np.random.default_rng(3),
         )
-        # Algorithm 1 leaves the structure as it found it
-        assert w.pose(base_body) == before
+        # Algorithm 1 leaves the structure as it found it (to the engine's rounding: it is
+        # rebuilt from its state first, see World.refresh)
+        assert translation_distance(w.pose(base_body), before) < 1e-12
+        assert rotation_angle(w.pose(base_body), before) < 1e-12
         assert w.is_parked(w.body(top))
         on_top = [p for p in run.poses if base_body in p.touching]
         assert on_top, run.reasons

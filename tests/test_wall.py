@@ -86,3 +86,30 @@ def test_a_candidate_budget_stops_a_placement_after_the_trial_that_spends_it(sha
     assert trials(None) and all(t == (CONFIG.max_trials, False) for t in trials(None))
     # each trial releases more than one candidate: a budget of 1 allows exactly one trial
     assert trials(1) and all(t == (1, True) for t in trials(1))
+
+
+def test_the_load_test_rejects_a_stone_that_stands_alone_but_tips_under_the_next():
+    """Box b on box a: 5 mm inside a's edge it stands, but tips when pressed near its outer
+    end; centred it carries the same load."""
+    import trimesh
+
+    from drystack.geometry import Pose
+    from drystack.physics import World
+    from drystack.planner import carries_load
+    from drystack.stones import stone_from_mesh
+
+    a = stone_from_mesh(trimesh.creation.box([0.1, 0.06, 0.04]), "a")
+    b = stone_from_mesh(trimesh.creation.box([0.08, 0.05, 0.03]), "b")
+    load = 1.5 * 0.5 * (a.mass_kg + b.mass_kg) * 9.81
+    verdicts = {}
+    for offset_x in (0.0, 0.045):
+        with World() as w:
+            base = w.add_stone(a, Pose((0.0, 0.0, 0.02)))
+            top = w.add_stone(b, Pose((offset_x, 0.0, 0.0551)))
+            w.step(240)
+            standing = {x: w.pose(x) for x in (base, top)}
+            verdicts[offset_x] = carries_load(w, top, [base, top], load)
+            # the test leaves no trace
+            assert all(w.pose(x) == p for x, p in standing.items())
+        assert abs(standing[top].p[0] - offset_x) < 0.002  # it stood before the test
+    assert verdicts == {0.0: True, 0.045: False}

@@ -276,6 +276,15 @@ def _stage_stones(stones, out: Path):
     return staged
 
 
+def candidate_pool(workers: int):
+    """A :class:`~drystack.parallel.CandidatePool` of ``workers`` processes, or none for 1."""
+    from contextlib import nullcontext
+
+    from drystack.parallel import CandidatePool
+
+    return CandidatePool(workers) if workers > 1 else nullcontext()
+
+
 def cmd_wall(args) -> int:
 
     from drystack.planner import PlannerConfig, plan_wall
@@ -305,9 +314,15 @@ def cmd_wall(args) -> int:
         max_seconds_per_placement=args.budget_seconds,
     )
     policy = WALL_POLICIES[args.policy]()
-    with progress_bar("planning the wall", 1) as update:
+    with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
         plan = plan_wall(
-            stones, wall, policy, config, seed=args.seed, progress=lambda d, t, w: update(d, t)
+            stones,
+            wall,
+            policy,
+            config,
+            seed=args.seed,
+            progress=lambda d, t, w: update(d, t),
+            pool=pool,
         )
     paths = write_outputs(plan, out, "wall", args.gif)
     m = plan.metrics
@@ -532,6 +547,12 @@ def build_parser() -> argparse.ArgumentParser:
         default=planner.max_seconds_per_placement,
         metavar="S",
         help="stop a placement's trials after S seconds (plans then depend on the machine's speed)",
+    )
+    wall.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="processes that evaluate each placement's candidates (the same plan, bit for bit)",
     )
     wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
     wall.add_argument("--out", required=True, metavar="DIR")

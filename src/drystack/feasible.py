@@ -18,6 +18,7 @@ import time
 from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -25,6 +26,9 @@ from scipy.spatial.transform import Rotation
 from drystack.geometry import Pose, random_rotations, rotation_angle, translation_distance
 from drystack.physics import Contact, World
 from drystack.stones import Stone
+
+if TYPE_CHECKING:
+    from drystack.parallel import CandidatePool
 
 
 @dataclass(frozen=True)
@@ -259,12 +263,17 @@ def local_bodies(
     return frozenset(near)
 
 
+TOUCH_M = 0.001
+"""Placed stones closer than this count as touching for :func:`structure_layout`."""
+
+
 def structure_layout(
     world: World, body: int
 ) -> tuple[dict[int, tuple[np.ndarray, np.ndarray]], dict[int, set[int]]]:
-    """The bounding boxes and contact neighbours of the placed stones other than ``body``."""
+    """The bounding boxes and neighbours (closer than :data:`TOUCH_M`) of the placed stones
+    other than ``body``, from their shapes and poses alone."""
     placed = [b for b in world.placed() if b != body]
-    return {b: world.aabb(b) for b in placed}, {b: world.touching(b) for b in placed}
+    return {b: world.aabb(b) for b in placed}, {b: world.near(b, TOUCH_M) for b in placed}
 
 
 def _moved_far(start: Pose, now: Pose, config: FeasibleConfig, factor: float) -> bool:
@@ -452,18 +461,19 @@ def feasible_poses(
     config: FeasibleConfig = FeasibleConfig(),
     rng: np.random.Generator | None = None,
     progress: Callable[[int, int], None] | None = None,
+    pool: CandidatePool | None = None,
 ) -> FeasibleRun:
     """Algorithm 1: the feasible poses of ``stone`` over ``region`` of the current structure.
 
     The structure is every stone placed in ``world``; it is restored after each candidate and
     left as it was. The stone must not be placed already. Same world, same rng state, same
-    result, bit for bit.
+    result, bit for bit, with or without a ``pool`` of workers (see :func:`evaluate_starts`).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     t0 = time.perf_counter()
     _park(world, stone)
     run = evaluate_starts(
-        world, stone, release_poses(world, stone, region, config, rng), config, progress
+        world, stone, release_poses(world, stone, region, config, rng), config, progress, pool
     )
     run.seconds = time.perf_counter() - t0
     return run
@@ -475,53 +485,83 @@ def evaluate_starts(
     starts: list[Pose],
     config: FeasibleConfig = FeasibleConfig(),
     progress: Callable[[int, int], None] | None = None,
+    pool: CandidatePool | None = None,
+    refresh: bool = True,
 ) -> FeasibleRun:
     """Lines 2-19 of Algorithm 1 for given release poses: release the stone at each, keep the
     poses where it stays. The structure is left as it was; a kept pose's ``index`` is its
-    position in ``starts``."""
+    position in ``starts``.
+
+    With ``refresh`` the world is first rebuilt from its stones' state (:meth:`World.refresh`),
+    so that each candidate's outcome depends on the structure and its release pose alone, not
+    on what the engine did before: then a ``pool`` of worker processes, each with a copy of
+    the structure, finds the same poses as this process does, bit for bit, whichever worker
+    evaluates which candidate.
+    """
     t0 = time.perf_counter()
     body = _park(world, stone)
-    structure = {b: world.pose(b) for b in world.placed() if b != body}
-    local = config.dynamics == "local"
-    layout = structure_layout(world, body) if local else None
+    if pool is not None and not refresh:
+        raise ValueError("a pool needs the world refreshed from the snapshot its workers get")
+    snapshot = world.refresh() if refresh else None
     state = world.save_state()
-    run = FeasibleRun(stone.id, [], list(starts))
     try:
-        for i, start in enumerate(starts):
-            # Every candidate, and a later replay by place(), starts the same way: from the saved
-            # state with every placed stone switched to static and the simulated ones back to
-            # dynamic, then the stone switched from static to dynamic (a switch changes the
-            # engine's state, so none may be skipped for some candidates).
-            world.restore_state(state)
-            dynamic = local_bodies(stone, start, config, *layout) if local else None
-            world.set_dynamic_only(dynamic)
-            world.set_static(body, False)
-            out = drop_and_settle(world, body, start, config, structure)
-            world.set_static(body, True)
-            run.steps += out.steps
-            run.reasons[out.reason] += 1
-            if out.accepted:
-                run.poses.append(
-                    FeasiblePose(
-                        stone.id,
-                        i,
-                        start,
-                        out.pose,
-                        out.contacts,
-                        out.touching,
-                        out.steps,
-                        out.kinetic_energy_j,
-                        out.structure_shift_m,
-                        dynamic,
-                    )
-                )
-            if progress is not None:
-                progress(i + 1, len(starts))
+        if pool is not None and len(starts) > 1:
+            run = pool.evaluate(world, snapshot, stone, starts, config, progress)
+        else:
+            run = _evaluate_here(world, body, stone, starts, config, state, progress)
+        # Whoever evaluated, the world ends in the same state (a restore rounds the stones'
+        # orientations, so it is done either way).
         world.restore_state(state)
     finally:
         world.set_dynamic_only(None)
         world.remove_state(state)
     run.seconds = time.perf_counter() - t0
+    return run
+
+
+def _evaluate_here(
+    world: World,
+    body: int,
+    stone: Stone,
+    starts: list[Pose],
+    config: FeasibleConfig,
+    state: int,
+    progress: Callable[[int, int], None] | None,
+) -> FeasibleRun:
+    structure = {b: world.pose(b) for b in world.placed() if b != body}
+    local = config.dynamics == "local"
+    layout = structure_layout(world, body) if local else None
+    run = FeasibleRun(stone.id, [], list(starts))
+    for i, start in enumerate(starts):
+        # Every candidate, and a later replay by place(), starts the same way: from the saved
+        # state with every placed stone switched to static and the simulated ones back to
+        # dynamic, then the stone switched from static to dynamic (a switch changes the
+        # engine's state, so none may be skipped for some candidates).
+        world.restore_state(state)
+        dynamic = local_bodies(stone, start, config, *layout) if local else None
+        world.set_dynamic_only(dynamic)
+        world.set_static(body, False)
+        out = drop_and_settle(world, body, start, config, structure)
+        world.set_static(body, True)
+        run.steps += out.steps
+        run.reasons[out.reason] += 1
+        if out.accepted:
+            run.poses.append(
+                FeasiblePose(
+                    stone.id,
+                    i,
+                    start,
+                    out.pose,
+                    out.contacts,
+                    out.touching,
+                    out.steps,
+                    out.kinetic_energy_j,
+                    out.structure_shift_m,
+                    dynamic,
+                )
+            )
+        if progress is not None:
+            progress(i + 1, len(starts))
     return run
 
 

@@ -67,6 +67,15 @@ class Contact:
     normal_force_n: float
 
 
+@dataclass(frozen=True)
+class Snapshot:
+    """The state of a world's stone bodies, in creation order: per body (stone id, content
+    hash, position, quaternion xyzw, linear velocity, angular velocity, static), as the engine
+    holds them, so that a world rebuilt from it starts exactly where this one is."""
+
+    rows: tuple[tuple, ...]
+
+
 def engine_friction(coefficient: float) -> float:
     """The per-body value that makes PyBullet's product of two bodies' values their geometric mean."""
     return float(np.sqrt(coefficient))
@@ -106,7 +115,13 @@ class World:
         self.config = config
         with quiet_c_stdout():
             self.client = pb.connect(pb.DIRECT)
-        c = self.client
+        self._has_ground = ground
+        self._refreshed: tuple[Snapshot, Snapshot] | None = None  # (from, after)
+        self._setup()
+
+    def _setup(self) -> None:
+        """An empty simulation: engine settings, gravity and the ground."""
+        pb, c, config = self.pb, self.client, self.config
         pb.resetSimulation(physicsClientId=c)
         pb.setPhysicsEngineParameter(
             fixedTimeStep=config.timestep_s,
@@ -116,7 +131,7 @@ class World:
         )
         pb.setGravity(0, 0, -config.gravity_m_s2, physicsClientId=c)
         self.ground: int | None = None
-        if ground:
+        if self._has_ground:
             shape = pb.createCollisionShape(pb.GEOM_PLANE, physicsClientId=c)
             self.ground = pb.createMultiBody(0, shape, physicsClientId=c)
             pb.changeDynamics(
@@ -150,6 +165,70 @@ class World:
 
     def __del__(self):
         self.close()
+
+    def snapshot(self) -> Snapshot:
+        """Every stone body's state, in creation order (see :class:`Snapshot`)."""
+        pb, c = self.pb, self.client
+        rows = []
+        for b, stone in self._stones.items():
+            p, q = pb.getBasePositionAndOrientation(b, physicsClientId=c)
+            v, w = pb.getBaseVelocity(b, physicsClientId=c)
+            rows.append((stone.id, stone.content_hash, p, q, v, w, self._static[b]))
+        return Snapshot(tuple(rows))
+
+    def refresh(self) -> Snapshot:
+        """Rebuild the simulation from scratch with every stone where it is, moving as it moves.
+
+        What the engine carries from step to step beyond the bodies' poses and velocities
+        (contact manifolds with their warm-start impulses, the broadphase's history) is dropped,
+        so what follows depends on the stones' state alone: a world refreshed from a
+        :meth:`snapshot` and one built from it by :meth:`from_snapshot`, in this process or
+        another, step alike, bit for bit. Body ids stay the same; saved states are lost.
+        Returns the snapshot S it was rebuilt from: the world is now what
+        ``World.from_snapshot(S, ...)`` builds. A world unchanged since its last refresh is
+        left as it is (and the same S returned).
+        """
+        if self.pb.getNumBodies(physicsClientId=self.client) != len(self._stones) + (
+            self.ground is not None
+        ):
+            raise RuntimeError("refresh() needs a world of stones only")
+        snap = self.snapshot()
+        if self._refreshed is not None and snap == self._refreshed[1]:
+            # Nothing moved since the last refresh (a run of candidates restores the structure
+            # exactly): rebuilding again would only round the orientations once more.
+            return self._refreshed[0]
+        stones = list(self._stones.values())
+        self._setup()
+        for stone in stones:
+            self.body(stone)
+        self._apply(snap)
+        self._refreshed = (snap, self.snapshot())
+        return snap
+
+    @classmethod
+    def from_snapshot(
+        cls, snapshot: Snapshot, stones: dict[str, Stone], config: PhysicsConfig = PhysicsConfig()
+    ) -> World:
+        """A new world whose stones (``stones`` by id) are in the state of ``snapshot``: the
+        world :meth:`refresh` makes of the world the snapshot was taken of. (Refreshing it again
+        is not a no-op: the engine may round a quaternion it is given by an ulp.)"""
+        world = cls(config)
+        for sid, content_hash, *_ in snapshot.rows:
+            stone = stones[sid]
+            if stone.content_hash != content_hash:
+                raise ValueError(f"stone '{sid}' differs from the one in the snapshot")
+            world.body(stone)
+        world._apply(snapshot)
+        return world
+
+    def _apply(self, snapshot: Snapshot) -> None:
+        pb, c = self.pb, self.client
+        for (sid, _, p, q, v, w, static), b in zip(snapshot.rows, self._stones):
+            if self._stones[b].id != sid:
+                raise ValueError("the snapshot's stones are not this world's, in its order")
+            self.set_static(b, static)
+            pb.resetBasePositionAndOrientation(b, p, q, physicsClientId=c)
+            pb.resetBaseVelocity(b, v, w, physicsClientId=c)
 
     # -- bodies ---------------------------------------------------------------------------
 
@@ -315,6 +394,13 @@ class World:
             0.5 * stone.mass_kg * v @ v + 0.5 * np.sum(np.asarray(stone.inertia_kg_m2) * w_local**2)
         )
 
+    def push(self, body: int, force_n, point_m) -> None:
+        """Apply ``force_n`` (3,), N, at the world point ``point_m`` (3,) during the next step
+        only (the engine clears external forces after each step)."""
+        self.pb.applyExternalForce(
+            body, -1, list(force_n), list(point_m), self.pb.WORLD_FRAME, physicsClientId=self.client
+        )
+
     def step(self, n: int = 1) -> None:
         for _ in range(n):
             self.pb.stepSimulation(physicsClientId=self.client)
@@ -339,6 +425,18 @@ class World:
         for cp in self.pb.getContactPoints(**kw):
             out.append(Contact(cp[2], cp[5], cp[6], cp[7], cp[8], cp[9]))
         return out
+
+    def near(self, body: int, within_m: float) -> set[int]:
+        """Bodies closer than ``within_m`` to ``body`` (the ground included), from the shapes
+        alone: unlike :meth:`touching`, it needs no step since the last change."""
+        pb, c = self.pb, self.client
+        lo, hi = pb.getAABB(body, -1, physicsClientId=c)
+        grow = np.full(3, within_m)
+        overlapping = pb.getOverlappingObjects(
+            list(np.asarray(lo) - grow), list(np.asarray(hi) + grow), physicsClientId=c
+        )
+        others = sorted({o for o, _ in overlapping or ()} - {body})
+        return {o for o in others if pb.getClosestPoints(body, o, within_m, physicsClientId=c)}
 
     def touching(self, body: int) -> set[int]:
         """Bodies in contact with ``body`` (the ground included)."""

@@ -12,6 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -27,6 +28,9 @@ from drystack.stones import Stone
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Wall
 
+if TYPE_CHECKING:
+    from drystack.parallel import CandidatePool
+
 Progress = Callable[[int, int, str], None]
 
 
@@ -39,8 +43,13 @@ class PlannerConfig:
 
     Beyond the paper, a chosen pose is committed only if the whole structure then stands for
     ``commit_seconds`` with no stone moving more than ``commit_tolerance_m`` (stones that pass
-    the feasible test can still creep off over seconds); else up to ``max_commits`` poses of the
-    filtered set are tried.
+    the feasible test can still creep off over seconds), survives a base tilt of
+    ``tilt_test_deg`` and carries a load: ``load_test_weights`` times the mean stone's weight
+    pressed down on the new stone's top for ``load_test_s``, in turn at its centre and at
+    ``load_test_offset`` of its half extents toward each side (as a mason presses on a stone
+    to see whether it rocks; a stone that stands alone but tips under the next course's stone
+    starves the courses above it). Else up to ``max_commits`` poses of the filtered set are
+    tried. ``load_test_weights = 0`` turns the load test off.
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
@@ -60,6 +69,9 @@ class PlannerConfig:
     tilt_test_s: float = 0.5
     commit_tolerance_m: float = 0.003
     max_commits: int = 3
+    load_test_weights: float = 1.5
+    load_test_s: float = 0.25
+    load_test_offset: float = 0.35
     max_candidates_per_placement: int | None = None
     max_seconds_per_placement: float | None = None
 
@@ -90,6 +102,7 @@ class WallPlanner:
         config: PlannerConfig = PlannerConfig(),
         seed: int = 0,
         progress: Progress | None = None,
+        pool: CandidatePool | None = None,
     ):
         if len(stones) < 2 * wall.courses:
             raise DrystackError(
@@ -104,8 +117,10 @@ class WallPlanner:
         self.config = config
         self.seed = seed
         self.progress = progress
+        self.pool = pool
         self.rng = np.random.default_rng(seed)
         self.records: list[PlacementRecord] = []
+        self._mean_mass_kg = float(np.mean([s.mass_kg for s in stones]))
 
     # -- Algorithm 2 --------------------------------------------------------------------------
 
@@ -251,7 +266,9 @@ class WallPlanner:
                 record.budget_exhausted = True
                 break
             run_rng = np.random.default_rng(self.rng.integers(2**63))
-            run = feasible_poses(self.world, stone, region, self.config.feasible, run_rng)
+            run = feasible_poses(
+                self.world, stone, region, self.config.feasible, run_rng, pool=self.pool
+            )
             candidates = self._candidates(stone, run.poses, course, role)
             decision = self.policy.choose(candidates, context, self.rng)
             spent += run.tried
@@ -350,6 +367,17 @@ class WallPlanner:
                         break
                 world.restore_state(standing)
                 world.remove_state(standing)
+            if sound and cfg.load_test_weights > 0:
+                force = cfg.load_test_weights * self._mean_mass_kg * cfg.physics.gravity_m_s2
+                sound = carries_load(
+                    world,
+                    body,
+                    bodies,
+                    force,
+                    cfg.load_test_offset,
+                    cfg.load_test_s,
+                    cfg.commit_tolerance_m,
+                )
             if sound:
                 return True
             world.restore_state(before)
@@ -427,6 +455,41 @@ class WallPlanner:
             self.placed[b] = self._placed_stone(b, p.stone_id, p.course, p.role)
 
 
+def carries_load(
+    world: World,
+    body: int,
+    bodies: list[int],
+    force_n: float,
+    offset: float = 0.35,
+    seconds: float = 0.25,
+    tolerance_m: float = 0.003,
+) -> bool:
+    """Whether ``bodies`` hold still (none moves more than ``tolerance_m``) while ``force_n``
+    presses down on ``body``'s top for ``seconds``, in turn at the centre of its footprint and
+    at ``offset`` of its half extents toward +x, -x, +y and -y. Leaves the world as it found it.
+    """
+    hull = world.pose(body).apply(np.vstack(world.stone_of(body).parts))
+    lo, hi = hull[:, :2].min(axis=0), hull[:, :2].max(axis=0)
+    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    top = float(hull[:, 2].max())
+    points = [centre + offset * half * d for d in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
+    steps = int(round(seconds / world.config.timestep_s))
+    standing = world.save_state()
+    try:
+        for xy in points:
+            world.restore_state(standing)
+            start = {b: world.pose(b) for b in bodies}
+            for _ in range(steps):
+                world.push(body, (0.0, 0.0, -force_n), (float(xy[0]), float(xy[1]), top))
+                world.step()
+            if any(translation_distance(p, world.pose(b)) > tolerance_m for b, p in start.items()):
+                return False
+        return True
+    finally:
+        world.restore_state(standing)
+        world.remove_state(standing)
+
+
 def _overlaps(a: tuple[float, float], b: tuple[float, float]) -> bool:
     return a[0] < b[1] and b[0] < a[1]
 
@@ -438,6 +501,8 @@ def plan_wall(
     config: PlannerConfig = PlannerConfig(),
     seed: int = 0,
     progress: Progress | None = None,
+    pool: CandidatePool | None = None,
 ) -> Plan:
-    """Plan a wall (Algorithm 2); see :class:`WallPlanner`."""
-    return WallPlanner(stones, wall, policy, config, seed, progress).plan()
+    """Plan a wall (Algorithm 2); see :class:`WallPlanner`. A ``pool`` of workers evaluates
+    each placement's candidates in parallel; the plan is the same, bit for bit."""
+    return WallPlanner(stones, wall, policy, config, seed, progress, pool).plan()

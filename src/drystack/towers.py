@@ -18,6 +18,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
+from typing import TYPE_CHECKING
 
 import numpy as np
 from scipy.spatial.transform import Rotation
@@ -40,6 +41,9 @@ from drystack.policies import Candidate, CostPolicy, PlacementContext, Policy, T
 from drystack.stones import Stone
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower
+
+if TYPE_CHECKING:
+    from drystack.parallel import CandidatePool
 
 Progress = Callable[[int, int, str], None]
 
@@ -189,6 +193,7 @@ class TowerPlanner:
         config: TowerConfig = TowerConfig(),
         seed: int = 0,
         progress: Progress | None = None,
+        pool: CandidatePool | None = None,
     ):
         if not stones:
             raise DrystackError("a tower needs at least one stone")
@@ -201,6 +206,7 @@ class TowerPlanner:
         self.config = config
         self.seed = int(seed)
         self.progress = progress
+        self.pool = pool
         self.rng = np.random.default_rng(self.seed)
 
     def plan(self) -> Plan:
@@ -320,7 +326,7 @@ class TowerPlanner:
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
         for trial, stone in enumerate(order[: config.max_trials], start=1):
             run_rng = np.random.default_rng(self.rng.integers(2**63))
-            run = feasible_poses(world, stone, region, config.feasible, run_rng)
+            run = feasible_poses(world, stone, region, config.feasible, run_rng, pool=self.pool)
             candidates = [
                 c for c in (self._candidate(stone, fp, top) for fp in run.poses) if c is not None
             ]
@@ -393,9 +399,11 @@ def plan_tower(
     config: TowerConfig = TowerConfig(),
     seed: int = 0,
     progress: Progress | None = None,
+    pool: CandidatePool | None = None,
 ) -> Plan:
-    """Plan a tower; see :class:`TowerPlanner`."""
-    return TowerPlanner(stones, tower, policy, config, seed, progress).plan()
+    """Plan a tower; see :class:`TowerPlanner` (and :func:`drystack.planner.plan_wall` for
+    ``pool``)."""
+    return TowerPlanner(stones, tower, policy, config, seed, progress, pool).plan()
 
 
 def verified_height(plan: Plan, seconds: float = 5.0, tolerance_m: float = 0.01) -> int:

@@ -83,7 +83,14 @@ def cmd_tower(args) -> int:
     import numpy as np
     from rich.table import Table
 
-    from drystack.cli import _stage_stones, console, load_stones, progress_bar, write_outputs
+    from drystack.cli import (
+        _stage_stones,
+        candidate_pool,
+        console,
+        load_stones,
+        progress_bar,
+        write_outputs,
+    )
     from drystack.policies import tower_policy
     from drystack.towers import plan_tower
     from drystack.verify import verify
@@ -95,9 +102,18 @@ def cmd_tower(args) -> int:
     out.mkdir(parents=True, exist_ok=True)
     stones = _stage_stones(stones, out)
     policy = tower_policy(args.method, weights, local_search=not args.no_local_search)
-    with progress_bar(f"planning a tower ({args.method})", tower.max_stones) as update:
+    with (
+        candidate_pool(args.workers) as pool,
+        progress_bar(f"planning a tower ({args.method})", tower.max_stones) as update,
+    ):
         plan = plan_tower(
-            stones, tower, policy, config, seed=args.seed, progress=lambda d, t, w: update(d, t)
+            stones,
+            tower,
+            policy,
+            config,
+            seed=args.seed,
+            progress=lambda d, t, w: update(d, t),
+            pool=pool,
         )
     paths = write_outputs(plan, out, "tower", args.gif)
     from drystack.plan import load_plan
@@ -363,6 +379,12 @@ def register(subparsers, bench_subparsers) -> None:
         "--no-local-search",
         action="store_true",
         help="weighted: skip the local pose search around the best candidate",
+    )
+    tw.add_argument(
+        "--workers",
+        type=positive_int,
+        default=1,
+        help="processes that evaluate each placement's candidates (the same plan, bit for bit)",
     )
     tw.add_argument("--gif", action="store_true", help="also write tower.gif of the build order")
     tw.add_argument("--out", required=True, metavar="DIR")

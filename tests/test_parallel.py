@@ -1,0 +1,117 @@
+"""Parallel candidate evaluation (issue 7): worker processes with a copy of the structure find
+the same feasible poses as the planner's own process, bit for bit."""
+
+import numpy as np
+import pytest
+
+from drystack.feasible import FeasibleConfig, Region, evaluate_starts, place, release_poses
+from drystack.parallel import CandidatePool
+from drystack.physics import World
+from drystack.planner import PlannerConfig, plan_wall
+from drystack.targets import Wall
+
+FLAT = FeasibleConfig(orientations_per_position=3, sampler="flat", flat_yaw_spread_deg=30.0)
+
+
+def _structure(w, stones):
+    """Three stones in a row on the ground, then a moment of settling (so the engine carries
+    contact history), and the starts of a fourth stone over the middle one."""
+    for stone, x in zip(stones[:3], (-0.08, 0.0, 0.08)):
+        run = evaluate_starts(
+            w,
+            stone,
+            release_poses(w, stone, Region(x, x, 0.0, 0.0), FLAT, np.random.default_rng(3)),
+            FLAT,
+        )
+        assert run.poses, run.reasons
+        assert place(w, stone, run.poses[0], FLAT).accepted
+    w.step(60)
+    top = stones[3]
+    w.body(top)
+    x, y, _ = w.pose(w.body(stones[1])).p
+    region = Region(x - 0.03, x + 0.03, y - 0.01, y + 0.01)
+    return top, release_poses(w, top, region, FLAT, np.random.default_rng(8))
+
+
+def _same(a, b) -> bool:
+    return [(p.index, p.pose, p.contacts, p.steps) for p in a.poses] == [
+        (p.index, p.pose, p.contacts, p.steps) for p in b.poses
+    ] and (a.reasons, a.steps) == (b.reasons, b.steps)
+
+
+def test_a_world_rebuilt_from_a_snapshot_finds_the_same_poses(shale_stones):
+    with World() as w:
+        top, starts = _structure(w, shale_stones)
+        other = shale_stones[4]
+        # history: another stone's candidates first
+        evaluate_starts(
+            w,
+            other,
+            release_poses(w, other, Region(0, 0, 0, 0), FLAT, np.random.default_rng(1)),
+            FLAT,
+        )
+        snapshot = w.refresh()  # the state a world built from it is in
+        here = evaluate_starts(w, top, starts, FLAT)
+        stones = {s.id: s for s in w.stone_bodies.values()}
+        with World.from_snapshot(snapshot, stones) as copy:
+            # a world built from a snapshot is the world refreshed from it: no second refresh
+            there = evaluate_starts(copy, top, starts, FLAT, refresh=False)
+            # and in another order: every candidate depends on the structure and its start alone
+            backwards = evaluate_starts(copy, top, starts[::-1], FLAT, refresh=False)
+    assert here.poses, here.reasons
+    assert _same(here, there)
+    flipped = {len(starts) - 1 - p.index: p.pose for p in backwards.poses}
+    assert flipped == {p.index: p.pose for p in here.poses}
+
+
+def test_a_snapshot_of_other_stones_is_refused(shale_stones):
+    with World() as w:
+        w.body(shale_stones[0])
+        snap = w.snapshot()
+    with pytest.raises(ValueError, match="differs"):
+        World.from_snapshot(snap, {shale_stones[0].id: shale_stones[1]})
+
+
+@pytest.mark.parametrize("dynamics", ["full", "local"])
+def test_a_pool_of_workers_finds_what_one_process_finds(shale_stones, dynamics):
+    from dataclasses import replace
+
+    config = replace(FLAT, dynamics=dynamics)
+    with World() as w:
+        top, starts = _structure(w, shale_stones)
+        serial = evaluate_starts(w, top, starts, config)
+        after_serial = w.snapshot()
+    seen = []
+    with World() as w, CandidatePool(2) as pool:
+        top, starts = _structure(w, shale_stones)
+        parallel = evaluate_starts(
+            w, top, starts, config, progress=lambda d, n: seen.append((d, n)), pool=pool
+        )
+        # the world is left as serial evaluation leaves it, and a replay of the last pose
+        # found in parallel is exact
+        assert w.snapshot() == after_serial
+        assert serial.poses, serial.reasons
+        late = parallel.poses[-1]
+        assert place(w, top, late, config).pose == late.pose
+    assert _same(serial, parallel)
+    assert seen[-1] == (len(starts), len(starts))
+
+
+def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones):
+    wall = Wall(length_m=0.2, thickness_m=0.07, courses=1)
+    config = PlannerConfig(
+        feasible=FeasibleConfig(sampler="flat", orientations_per_position=2), max_trials=2
+    )
+    serial = plan_wall(shale_stones, wall, config=config, seed=4)
+    with CandidatePool(2) as pool:
+        parallel = plan_wall(shale_stones, wall, config=config, seed=4, pool=pool)
+    assert serial.steps, serial.metrics
+    assert [(s.stone, s.pose) for s in serial.steps] == [(s.stone, s.pose) for s in parallel.steps]
+    assert serial.metrics["placements"] == parallel.metrics["placements"]
+
+
+def test_a_pool_needs_a_worker():
+    from drystack.errors import DrystackError
+
+    with pytest.raises(DrystackError, match="at least 1"):
+        CandidatePool(0)
