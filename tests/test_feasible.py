@@ -114,3 +114,40 @@ def test_flat_sampler_accepts_more_than_uniform(shale_stones):
 def test_unknown_sampler_is_refused():
     with pytest.raises(ValueError, match="sampler"):
         FeasibleConfig(sampler="nope")
+
+
+def test_reseeding_releases_a_stone_again_where_it_came_to_rest():
+    """A box released tilted on flat ground rocks flat: with a 3 deg acceptance angle that is
+    "moved", although it came to rest. Reseeded, it is released again lying flat, where it
+    stays; the pose found so replays exactly."""
+    import trimesh
+
+    from drystack.stones import stone_from_mesh
+
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.05, 0.03]), "box")
+    base = FeasibleConfig(
+        orientations_per_position=3,
+        sampler="flat",
+        flat_tilt_deg=12.0,
+        accept_angle_deg=3.0,
+        early_exit_factor=np.inf,  # else a stone turning past 6 deg is given up before it rests
+    )
+    runs = {}
+    for reseed in (False, True):
+        with World() as w:
+            config = FeasibleConfig(**{**base.__dict__, "reseed": reseed})
+            run = feasible_poses(w, box, REGION, config, np.random.default_rng(2))
+            runs[reseed] = run
+            if reseed:  # a pose of the second pass replays exactly
+                late = [p for p in run.poses if p.index >= run.tried - len(run.settled)]
+                assert late
+                assert place(w, box, late[0], config).pose == late[0].pose
+            ground = w.ground
+    first, again = runs[False], runs[True]
+    assert first.tried == 27 and len(first.settled) == first.reasons["moved"] > 0
+    assert again.tried == 27 + len(first.settled)
+    # the first pass is the same; the second adds poses, each lying flat on the ground
+    assert [p.pose for p in again.poses if p.index < 27] == [p.pose for p in first.poses]
+    extra = [p for p in again.poses if p.index >= 27]
+    assert len(extra) >= len(first.settled) // 2
+    assert all(p.touching == frozenset({ground}) for p in extra)

@@ -91,3 +91,18 @@ def test_random_policy_and_empty_sets():
     assert RandomPolicy().choose([], PlacementContext("corner"), RNG).index is None
     d = RandomPolicy().choose([cand(), cand()], PlacementContext("middle"), RNG)
     assert d.index in (0, 1) and d.sizes == {"X_F": 2}
+
+
+def test_the_relaxed_filter_falls_back_to_the_last_non_empty_set():
+    # the Filter 3 case above: X_F3 is empty, so relaxed draws from X_F2 and says so
+    cs = [cand(area=0.007, inward=False), cand(area=0.002), cand(area=0.0005), cand(area=0.0005)]
+    strict = WallFilter().choose(cs, PlacementContext("middle"), RNG)
+    relaxed = WallFilter(relax=True).choose(cs, PlacementContext("middle"), RNG)
+    assert strict.index is None and "relaxed" not in strict.sizes
+    assert relaxed.sizes["relaxed"] == 3 and relaxed.index in (1, 2, 3)
+    assert {k: v for k, v in relaxed.sizes.items() if k != "relaxed"} == strict.sizes
+    # when X_F5 is not empty the two agree; with no inward top there is nothing to relax to
+    full = [cand(inter=1), cand(inter=2)]
+    assert WallFilter(relax=True).choose(full, PlacementContext("middle"), RNG).index == 1
+    outward = [cand(inward=False)]
+    assert WallFilter(relax=True).choose(outward, PlacementContext("middle"), RNG).index is None

@@ -307,6 +307,7 @@ def cmd_wall(args) -> int:
             orientations_per_position=args.orientations,
             flat_yaw_spread_deg=args.yaw_spread,
             dynamics=args.dynamics,
+            reseed=args.reseed,
         ),
         support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
@@ -438,8 +439,10 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
 
 def build_parser() -> argparse.ArgumentParser:
     from drystack.planner import PlannerConfig
+    from drystack.policies import WALL_POLICIES
 
     planner = PlannerConfig()  # the wall command's defaults are the planner's
+
     parser = argparse.ArgumentParser(
         prog="drystack", description=__doc__.splitlines()[0] if __doc__ else None
     )
@@ -496,7 +499,12 @@ def build_parser() -> argparse.ArgumentParser:
         "--courses", type=positive_int, default=4, help="number of courses (default 4)"
     )
     wall.add_argument("--seed", type=int, default=0)
-    wall.add_argument("--policy", choices=("hierarchical", "random"), default="hierarchical")
+    wall.add_argument(
+        "--policy",
+        choices=tuple(WALL_POLICIES),
+        default="hierarchical",
+        help="the paper's filter; relaxed: it, falling back to the last non-empty filtered set; random",
+    )
     wall.add_argument(
         "--sampler",
         choices=("uniform", "flat", "resting"),
@@ -520,6 +528,13 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("full", "local"),
         default=planner.feasible.dynamics,
         help=f"stones simulated while a candidate settles: all, or those near it (default {planner.feasible.dynamics}; the paper: full)",
+    )
+    wall.add_argument(
+        "--reseed",
+        action=argparse.BooleanOptionalAction,
+        default=planner.feasible.reseed,
+        help="release a candidate once more where it came to rest too far from its release "
+        f"(default {'on' if planner.feasible.reseed else 'off'}; the paper: off)",
     )
     wall.add_argument(
         "--support",

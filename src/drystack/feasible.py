@@ -17,7 +17,7 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -46,6 +46,11 @@ class FeasibleConfig:
     ``local_supports``, the stones those touch. The rest of the structure is static, so the cost
     of a candidate depends on its neighbourhood, not on the size of the structure. ``full``
     simulates every placed stone (the paper).
+
+    ``reseed`` (beyond the paper): a candidate that came to rest, but too far from where it was
+    released, found a place where the stone stays (it slid or rocked into a nest); it is
+    released once more, at that pose (``clearance_m`` above the structure), as a further
+    candidate. The paper's test then decides, as for any other candidate.
     """
 
     grid_step_m: float = 0.01
@@ -73,6 +78,7 @@ class FeasibleConfig:
     dynamics: str = "full"
     local_reach_m: float = 0.03
     local_supports: bool = True
+    reseed: bool = False
 
     def __post_init__(self):
         if self.sampler not in SAMPLERS:
@@ -212,6 +218,7 @@ class Outcome:
     touching: frozenset[int] = frozenset()
     kinetic_energy_j: float = 0.0
     structure_shift_m: float = 0.0
+    settled: bool = False
 
     @property
     def accepted(self) -> bool:
@@ -344,7 +351,7 @@ def drop_and_settle(
             return outcome("moved")
     # Line 15: close enough to where it was released?
     if _moved_far(start, world.pose(body), config, 1.0):
-        return outcome("moved")
+        return outcome("moved", settled=True)
     # Rest check: it must stay put for the hold time.
     if config.hold_steps > 0:
         held = world.pose(body)
@@ -356,7 +363,7 @@ def drop_and_settle(
         ) > np.radians(config.hold_rotation_deg):
             return outcome("not_at_rest")
         if _moved_far(start, now, config, 1.0):
-            return outcome("moved")
+            return outcome("moved", settled=True)
     # Contacts over a few more steps (Section 3.2.2).
     contacts: list[Contact] = []
     for _ in range(config.contact_steps):
@@ -401,6 +408,8 @@ class FeasibleRun:
     reasons: Counter = field(default_factory=Counter)
     steps: int = 0
     seconds: float = 0.0
+    settled: list[tuple[int, Pose]] = field(default_factory=list)
+    """Candidates that came to rest too far from their release ("moved"): index, pose."""
 
     @property
     def tried(self) -> int:
@@ -475,6 +484,17 @@ def feasible_poses(
     run = evaluate_starts(
         world, stone, release_poses(world, stone, region, config, rng), config, progress, pool
     )
+    if config.reseed and run.settled:
+        again = [
+            release_pose(world, stone, p.p[:2], p.rotation, config.clearance_m)
+            for _, p in run.settled
+        ]
+        second = evaluate_starts(world, stone, again, config, pool=pool)
+        offset = len(run.starts)
+        run.poses += [replace(p, index=p.index + offset) for p in second.poses]
+        run.starts += second.starts
+        run.reasons += second.reasons
+        run.steps += second.steps
     run.seconds = time.perf_counter() - t0
     return run
 
@@ -545,6 +565,8 @@ def _evaluate_here(
         world.set_static(body, True)
         run.steps += out.steps
         run.reasons[out.reason] += 1
+        if out.settled:
+            run.settled.append((i, out.pose))
         if out.accepted:
             run.poses.append(
                 FeasiblePose(

@@ -124,8 +124,9 @@ class CandidatePool:
                     raise RuntimeError("a candidate worker stopped") from err
                 if status != "ok":
                     raise RuntimeError(f"a candidate worker failed: {payload[0]}")
-                poses, reasons, steps = payload
+                poses, reasons, steps, settled = payload
                 run.poses.extend(replace(p, index=chunk[p.index]) for p in poses)
+                run.settled.extend((chunk[i], p) for i, p in settled)
                 run.reasons.update(reasons)
                 run.steps += steps
                 done += len(chunk)
@@ -133,6 +134,7 @@ class CandidatePool:
                     progress(done, len(starts))
                 send(w)
         run.poses.sort(key=lambda p: p.index)
+        run.settled.sort(key=lambda ip: ip[0])
         return run
 
     def close(self) -> None:
@@ -189,7 +191,7 @@ def _serve(conn: Connection, answer: Connection) -> None:
                 current = key
             stone = world.stone_of(world.body_of(stone_id))
             run = evaluate_starts(world, stone, starts, config, refresh=False)
-            answer.send(("ok", run.poses, dict(run.reasons), run.steps))
+            answer.send(("ok", run.poses, dict(run.reasons), run.steps, run.settled))
         except Exception as err:  # reported to the planner, which raises it
             answer.send(("error", f"{type(err).__name__}: {err}"))
     if world is not None:

@@ -56,7 +56,9 @@ class PlannerConfig:
     keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
 
     feasible: FeasibleConfig = field(
-        default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
+        default_factory=lambda: FeasibleConfig(
+            sampler="flat", flat_yaw_spread_deg=180.0, reseed=True
+        )
     )
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)

@@ -71,39 +71,61 @@ def at_least_mean(values: np.ndarray, over: np.ndarray | None = None) -> np.ndar
 
 
 class WallFilter(Policy):
-    """The paper's hierarchical filter for walls (Filters 1-5 of Section 3.2.2)."""
+    """The paper's hierarchical filter for walls (Filters 1-5 of Section 3.2.2).
+
+    With ``relax`` (beyond the paper), when X_F5 is empty the pose is drawn from the last
+    non-empty set of X_F4 ... X_F1 instead of giving the stone up, and ``sizes["relaxed"]``
+    says how many of the last filters were dropped. The paper's means leave one or two poses
+    in X_F5 on upper courses, or none; a relaxed choice is still a feasible, inward-sloping pose,
+    and the planner's commit checks decide whether the structure can keep it.
+    """
 
     name = "hierarchical"
+
+    def __init__(self, relax: bool = False):
+        self.relax = relax
+        if relax:
+            self.name = "relaxed"
 
     def choose(self, candidates, context, rng):
         idx = np.arange(len(candidates))
         sizes = {"X_F": len(idx)}
         if len(idx) == 0:
             return Decision(None, sizes)
+        levels = []
         f = [c.features for c in candidates]
         all_area = np.array([x.support_area_m2 for x in f])
         # Filter 1: inward-sloping top surface.
         idx = idx[[candidates[i].inward for i in idx]]
         sizes["X_F1"] = len(idx)
+        levels.append(idx)
         # Filter 2: |n . v| at least the mean over X_F1.
         if len(idx):
             align = np.array([f[i].thrust_alignment for i in idx])
             idx = idx[at_least_mean(align)]
         sizes["X_F2"] = len(idx)
+        levels.append(idx)
         # Filter 3: support area at least the mean over all stable poses.
         if len(idx):
             idx = idx[at_least_mean(all_area[idx], all_area)]
         sizes["X_F3"] = len(idx)
+        levels.append(idx)
         # Filter 4: a non-corner stone lower than the course's corner stones on average.
         if len(idx) and context.role != "corner" and context.corner_heights_m:
             limit = float(np.mean(context.corner_heights_m))
             idx = idx[[f[i].com[2] < limit for i in idx]]
         sizes["X_F4"] = len(idx)
+        levels.append(idx)
         # Filter 5: interlocking at least the mean over X_F4.
         if len(idx):
             inter = np.array([f[i].interlocking for i in idx], dtype=float)
             idx = idx[at_least_mean(inter)]
         sizes["X_F5"] = len(idx)
+        if len(idx) == 0 and self.relax:
+            dropped = next((k for k, s in enumerate(reversed(levels), 1) if len(s)), None)
+            if dropped is not None:
+                idx = levels[-dropped]
+                sizes["relaxed"] = dropped
         if len(idx) == 0:
             return Decision(None, sizes)
         return Decision(int(idx[rng.integers(len(idx))]), sizes)
@@ -121,7 +143,11 @@ class RandomPolicy(Policy):
         return Decision(int(rng.integers(len(candidates))), sizes)
 
 
-WALL_POLICIES: dict[str, type[Policy]] = {"hierarchical": WallFilter, "random": RandomPolicy}
+WALL_POLICIES: dict[str, Callable[[], Policy]] = {
+    "hierarchical": WallFilter,
+    "relaxed": lambda: WallFilter(relax=True),
+    "random": RandomPolicy,
+}
 
 
 # ---------------------------------------------------------------------------------------------

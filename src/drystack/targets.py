@@ -46,6 +46,7 @@ class Wall:
     x0_m: float = 0.0
     corner_inset_m: float = 0.03
     corner_band_m: float = 0.03
+    corner_offset_m: float = 0.015
     release_half_width_m: float = 0.01
     overhang_m: float = 0.015
     min_gap_m: float = 0.05
@@ -79,14 +80,16 @@ class Wall:
         stacking a column at the very end (which is a tower, the hardest structure to stack).
         """
         h = self.release_half_width_m
+        # the band's middle sits corner_offset_m inward of the CoM below
+        back = 0.5 * self.corner_band_m - self.corner_offset_m
         if side == "left":
             lo = self.x0_m + self.corner_inset_m
             if below is not None:
-                lo = max(lo, below.com[0])
+                lo = max(lo, below.com[0] - back)
         elif side == "right":
             lo = self.x1_m - self.corner_inset_m - self.corner_band_m
             if below is not None:
-                lo = min(lo, below.com[0] - self.corner_band_m)
+                lo = min(lo, below.com[0] + back - self.corner_band_m)
         else:
             raise ValueError(side)
         return Region(lo, lo + self.corner_band_m, -h, h)
