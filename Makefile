@@ -6,6 +6,7 @@ BIN := $(VENV)/bin
 STAMP := $(VENV)/.drystack-installed
 DEMO_OUT ?= out/demo
 DEMO_SEED ?= 3
+DEMO_WORKERS ?= 2
 
 .PHONY: setup demo test test-all lint bench clean
 
@@ -18,7 +19,7 @@ $(STAMP): pyproject.toml scripts/system-deps.sh
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(BIN)/drystack wall --generate shale:24 --seed $(DEMO_SEED) --out $(DEMO_OUT)
+	$(BIN)/drystack wall --generate shale:24 --seed $(DEMO_SEED) --workers $(DEMO_WORKERS) --out $(DEMO_OUT)
 	$(BIN)/drystack verify $(DEMO_OUT)/plan.json
 	@echo "shake test (reported; its failure does not fail the demo):"
 	-@$(BIN)/drystack verify $(DEMO_OUT)/plan.json --shake-mm 2 --shake-hz 2 | tail -1

@@ -5,6 +5,10 @@ stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Re
 already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
+                              [--load-test W]
+
+With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); its
+walls are kept apart and written to results/wall-load-test.{json,md}.
 """
 
 from __future__ import annotations
@@ -17,22 +21,22 @@ from common import RESULTS, print_table, write_result
 
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan
-from drystack.planner import plan_wall
+from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
 from drystack.targets import Wall
 from drystack.verify import shake, verify
 
 
-def run_one(seed: int, n_stones: int, shake_mm: float, shake_hz: float) -> dict:
-    folder = RESULTS / "wall-runs" / f"seed-{seed}"
+def run_one(seed: int, n_stones: int, shake_mm: float, shake_hz: float, load: float) -> dict:
+    folder = RESULTS / "wall-runs" / (f"load-{load:g}" if load else "default") / f"seed-{seed}"
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())
     stones = [
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
-    plan = plan_wall(stones, Wall(), seed=seed)
+    plan = plan_wall(stones, Wall(), config=PlannerConfig(load_test_weights=load), seed=seed)
     plan = load_plan(save_plan(plan, folder / "plan.json"))  # verify what the file says
     ver = verify(plan, seconds=5.0, tolerance_m=0.01)
     sh = shake(plan, amplitude_m=shake_mm / 1000, frequency_hz=shake_hz, seconds=5.0)
@@ -61,10 +65,11 @@ def main() -> None:
     ap.add_argument("--first-seed", type=int, default=1)
     ap.add_argument("--shake-mm", type=float, default=2.0)
     ap.add_argument("--shake-hz", type=float, default=2.0)
+    ap.add_argument("--load-test", type=float, default=0.0, metavar="W")
     args = ap.parse_args()
     results = []
     for seed in range(args.first_seed, args.first_seed + args.walls):
-        r = run_one(seed, args.stones, args.shake_mm, args.shake_hz)
+        r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, args.load_test)
         print(
             f"seed {seed}: courses {r['stones_per_course']}, verify {'pass' if r['verify_passed'] else 'FAIL'}, {r['planning_seconds']:.0f} s",
             flush=True,
@@ -113,7 +118,8 @@ def main() -> None:
         ],
         rows,
     )
-    path = write_result("wall", {"walls": results}, table)
+    name = "wall-load-test" if args.load_test else "wall"
+    path = write_result(name, {"walls": results, "load_test_weights": args.load_test}, table)
     print(f"\nwrote {path}")
 
 

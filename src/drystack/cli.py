@@ -311,6 +311,7 @@ def cmd_wall(args) -> int:
         ),
         support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
+        load_test_weights=args.load_test,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
     )
@@ -535,6 +536,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=planner.feasible.reseed,
         help="release a candidate once more where it came to rest too far from its release "
         f"(default {'on' if planner.feasible.reseed else 'off'}; the paper: off)",
+    )
+    wall.add_argument(
+        "--load-test",
+        type=float,
+        default=planner.load_test_weights,
+        metavar="W",
+        help="keep a placement only if the structure holds still while W mean stone weights "
+        "press on the new stone's top, at its centre and toward each side (default 0: off)",
     )
     wall.add_argument(
         "--support",

@@ -14,6 +14,7 @@ import hashlib
 import math
 import os
 import pickle
+import signal
 import subprocess
 import sys
 from collections import Counter
@@ -163,6 +164,7 @@ class CandidatePool:
 def _main() -> None:
     """A worker process: messages on stdin, answers on what was stdout; anything the engine
     prints goes to stderr."""
+    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the planner's to handle
     out = os.dup(1)
     os.dup2(2, 1)
     _serve(Connection(0, writable=False), Connection(out, readable=False))

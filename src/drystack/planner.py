@@ -49,16 +49,16 @@ class PlannerConfig:
     ``load_test_offset`` of its half extents toward each side (as a mason presses on a stone
     to see whether it rocks; a stone that stands alone but tips under the next course's stone
     starves the courses above it). Else up to ``max_commits`` poses of the filtered set are
-    tried. ``load_test_weights = 0`` turns the load test off.
+    tried. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
+    fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
+    3.5 / 3.2 / 2.5 / 1.2 without; ``results/wall-load-test.md``).
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
     keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
 
     feasible: FeasibleConfig = field(
-        default_factory=lambda: FeasibleConfig(
-            sampler="flat", flat_yaw_spread_deg=180.0, reseed=True
-        )
+        default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
     )
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
@@ -71,7 +71,7 @@ class PlannerConfig:
     tilt_test_s: float = 0.5
     commit_tolerance_m: float = 0.003
     max_commits: int = 3
-    load_test_weights: float = 1.5
+    load_test_weights: float = 0.0
     load_test_s: float = 0.25
     load_test_offset: float = 0.35
     max_candidates_per_placement: int | None = None
