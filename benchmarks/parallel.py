@@ -4,6 +4,9 @@ with a check that every run found the same poses, bit for bit.
 
     python benchmarks/parallel.py [--k 10] [--candidates 96] [--workers 1,2]
 
+``--candidates N`` gives N // 16 orientations at each of the region's 8 release positions (N / 2
+candidates; the table prints how many there were).
+
 Prints a Markdown table and writes results/parallel.json and results/parallel.md. This machine
 has 2 vCPUs; a second process adds about 1.4x (DESIGN.md), which bounds what 2 workers can give.
 """

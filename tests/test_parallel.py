@@ -34,9 +34,14 @@ def _structure(w, stones):
 
 
 def _same(a, b) -> bool:
+    """The same poses, outcomes (in the same order, as a plan file records them) and steps."""
     return [(p.index, p.pose, p.contacts, p.steps) for p in a.poses] == [
         (p.index, p.pose, p.contacts, p.steps) for p in b.poses
-    ] and (a.reasons, a.steps) == (b.reasons, b.steps)
+    ] and (list(a.reasons.items()), a.steps, a.settled) == (
+        list(b.reasons.items()),
+        b.steps,
+        b.settled,
+    )
 
 
 def test_a_world_rebuilt_from_a_snapshot_finds_the_same_poses(shale_stones):
@@ -116,3 +121,19 @@ def test_a_pool_needs_a_worker():
 
     with pytest.raises(DrystackError, match="at least 1"):
         CandidatePool(0)
+
+
+def test_a_worker_that_dies_is_a_clear_error_and_closes_the_pool(shale_stones):
+    from drystack.errors import DrystackError
+
+    with World() as w, CandidatePool(2) as pool:
+        top, starts = _structure(w, shale_stones)
+        pool._procs[1].kill()
+        pool._procs[1].wait()
+        with pytest.raises(DrystackError, match="worker 2 stopped"):
+            evaluate_starts(w, top, starts, FLAT, pool=pool)
+        assert pool.workers == 0
+        with pytest.raises(DrystackError, match="closed"):
+            evaluate_starts(w, top, starts, FLAT, pool=pool)
+        # the world is still usable in this process
+        assert evaluate_starts(w, top, starts[:3], FLAT).tried == 3

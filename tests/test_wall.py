@@ -113,3 +113,17 @@ def test_the_load_test_rejects_a_stone_that_stands_alone_but_tips_under_the_next
             assert all(w.pose(x) == p for x, p in standing.items())
         assert abs(standing[top].p[0] - offset_x) < 0.002  # it stood before the test
     assert verdicts == {0.0: True, 0.045: False}
+
+
+def test_an_upper_corner_band_starts_over_the_stone_below_unless_offset():
+    from drystack.targets import PlacedStone
+
+    below = PlacedStone(1, "a", 0, "corner", (0.1, 0.0, 0.02), (0.06, 0.14))
+    band = Wall().corner_region("left", below)
+    assert band.x_min == pytest.approx(0.1) and band.x_max == pytest.approx(0.13)
+    centred = Wall(corner_offset_m=0.0).corner_region("left", below)
+    assert 0.5 * (centred.x_min + centred.x_max) == pytest.approx(0.1)
+    right = Wall(corner_offset_m=0.0).corner_region(
+        "right", PlacedStone(2, "b", 0, "corner", (0.25, 0.0, 0.02), (0.21, 0.29))
+    )
+    assert 0.5 * (right.x_min + right.x_max) == pytest.approx(0.25)

@@ -492,6 +492,7 @@ def feasible_poses(
         second = evaluate_starts(world, stone, again, config, pool=pool)
         offset = len(run.starts)
         run.poses += [replace(p, index=p.index + offset) for p in second.poses]
+        run.settled += [(i + offset, p) for i, p in second.settled]
         run.starts += second.starts
         run.reasons += second.reasons
         run.steps += second.steps

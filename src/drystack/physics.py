@@ -185,8 +185,9 @@ class World:
         :meth:`snapshot` and one built from it by :meth:`from_snapshot`, in this process or
         another, step alike, bit for bit. Body ids stay the same; saved states are lost.
         Returns the snapshot S it was rebuilt from: the world is now what
-        ``World.from_snapshot(S, ...)`` builds. A world unchanged since its last refresh is
-        left as it is (and the same S returned).
+        ``World.from_snapshot(S, ...)`` builds. A world whose stones are in the same state
+        as right after its last refresh (poses, velocities and static flags alike; e.g. after
+        a run of candidates restored the structure) is left as it is and the same S returned.
         """
         if self.pb.getNumBodies(physicsClientId=self.client) != len(self._stones) + (
             self.ground is not None
@@ -213,12 +214,16 @@ class World:
         world :meth:`refresh` makes of the world the snapshot was taken of. (Refreshing it again
         is not a no-op: the engine may round a quaternion it is given by an ulp.)"""
         world = cls(config)
-        for sid, content_hash, *_ in snapshot.rows:
-            stone = stones[sid]
-            if stone.content_hash != content_hash:
-                raise ValueError(f"stone '{sid}' differs from the one in the snapshot")
-            world.body(stone)
-        world._apply(snapshot)
+        try:
+            for sid, content_hash, *_ in snapshot.rows:
+                stone = stones[sid]
+                if stone.content_hash != content_hash:
+                    raise ValueError(f"stone '{sid}' differs from the one in the snapshot")
+                world.body(stone)
+            world._apply(snapshot)
+        except BaseException:
+            world.close()
+            raise
         return world
 
     def _apply(self, snapshot: Snapshot) -> None:

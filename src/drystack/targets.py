@@ -37,7 +37,9 @@ class Wall:
 
     ``corner_band_m``: how far along the wall from each end a corner stone's CoM is released
     (from ``corner_inset_m``); ``overhang_m``: how far a stone may stick out of the footprint;
-    ``min_gap_m``: the smallest gap in a course worth filling.
+    ``min_gap_m``: the smallest gap in a course worth filling; ``corner_offset_m``: how far
+    inward of the CoM of the outermost stone below the middle of an upper course's corner band
+    lies (None: half the band, so that the band starts over that CoM).
     """
 
     length_m: float = 0.32
@@ -46,7 +48,7 @@ class Wall:
     x0_m: float = 0.0
     corner_inset_m: float = 0.03
     corner_band_m: float = 0.03
-    corner_offset_m: float = 0.015
+    corner_offset_m: float | None = None
     release_half_width_m: float = 0.01
     overhang_m: float = 0.015
     min_gap_m: float = 0.05
@@ -80,8 +82,10 @@ class Wall:
         stacking a column at the very end (which is a tower, the hardest structure to stack).
         """
         h = self.release_half_width_m
-        # the band's middle sits corner_offset_m inward of the CoM below
-        back = 0.5 * self.corner_band_m - self.corner_offset_m
+        # the band's middle sits corner_offset_m inward of the CoM below (half the band: the
+        # band starts over that CoM)
+        offset = 0.5 * self.corner_band_m if self.corner_offset_m is None else self.corner_offset_m
+        back = 0.5 * self.corner_band_m - offset
         if side == "left":
             lo = self.x0_m + self.corner_inset_m
             if below is not None:
