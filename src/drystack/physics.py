@@ -17,7 +17,7 @@ from types import ModuleType
 import numpy as np
 
 from drystack.fileio import atomic_write_text, cache_dir, quiet_c_stdout
-from drystack.geometry import Pose
+from drystack.geometry import Pose, translation_distance
 from drystack.stones import Stone
 
 _PB: ModuleType | None = None
@@ -442,6 +442,10 @@ class World:
         )
         others = sorted({o for o, _ in overlapping or ()} - {body})
         return {o for o in others if pb.getClosestPoints(body, o, within_m, physicsClientId=c)}
+
+    def held_still(self, poses: dict[int, Pose], tolerance_m: float) -> bool:
+        """Whether every body of ``poses`` ({body: pose then}) is within ``tolerance_m`` of it."""
+        return all(translation_distance(p, self.pose(b)) <= tolerance_m for b, p in poses.items())
 
     def touching(self, body: int) -> set[int]:
         """Bodies in contact with ``body`` (the ground included)."""

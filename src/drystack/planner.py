@@ -390,8 +390,7 @@ class WallPlanner:
             world.remove_state(before)
 
     def _still(self, poses: dict) -> bool:
-        tol = self.config.commit_tolerance_m
-        return all(translation_distance(p, self.world.pose(b)) <= tol for b, p in poses.items())
+        return self.world.held_still(poses, self.config.commit_tolerance_m)
 
     def _candidates(
         self, stone: Stone, poses: list[FeasiblePose], course: int, role: str
@@ -484,7 +483,7 @@ def carries_load(
             for _ in range(steps):
                 world.push(body, (0.0, 0.0, -force_n), (float(xy[0]), float(xy[1]), top))
                 world.step()
-            if any(translation_distance(p, world.pose(b)) > tolerance_m for b, p in start.items()):
+            if not world.held_still(start, tolerance_m):
                 return False
         return True
     finally:

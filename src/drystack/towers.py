@@ -170,10 +170,7 @@ def commit(
         body = world.body(stone)
         poses = {b: world.pose(b) for b in [*placed, body]}
         world.step(int(round(config.commit_seconds / config.physics.timestep_s)))
-        if all(
-            translation_distance(p, world.pose(b)) <= config.commit_tolerance_m
-            for b, p in poses.items()
-        ):
+        if world.held_still(poses, config.commit_tolerance_m):
             return True
         world.restore_state(before)
         world.set_static(body, True)
