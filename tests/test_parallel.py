@@ -137,3 +137,27 @@ def test_a_worker_that_dies_is_a_clear_error_and_closes_the_pool(shale_stones):
             evaluate_starts(w, top, starts, FLAT, pool=pool)
         # the world is still usable in this process
         assert evaluate_starts(w, top, starts[:3], FLAT).tried == 3
+
+
+def test_reseeding_in_a_pool_finds_what_one_process_finds(shale_stones):
+    from dataclasses import replace
+
+    from drystack.feasible import feasible_poses
+
+    config = replace(FLAT, reseed=True, early_exit_factor=np.inf)  # so that stones come to rest
+    runs = []
+    for workers in (None, 2):
+        with World() as w:
+            top, starts = _structure(w, shale_stones)
+            x, y, _ = w.pose(w.body(shale_stones[1])).p
+            region = Region(x - 0.03, x + 0.03, y - 0.01, y + 0.01)
+            if workers is None:
+                runs.append(feasible_poses(w, top, region, config, np.random.default_rng(8)))
+            else:
+                with CandidatePool(workers) as pool:
+                    runs.append(
+                        feasible_poses(w, top, region, config, np.random.default_rng(8), pool=pool)
+                    )
+    serial, parallel = runs
+    assert serial.tried > len(starts)  # the second pass ran
+    assert _same(serial, parallel)
