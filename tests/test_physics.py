@@ -20,7 +20,10 @@ def test_box_rests_on_the_ground_at_its_half_height():
         z = w.pose(b).position[2]
         # Bullet's convex margin keeps hull shapes ~1 mm off the ground
         assert 0.020 <= z < 0.0225
-        assert w.touching(b) == {w.ground}
+        assert w.near(b, 0.001) == {w.ground}
+        # from the shapes alone: also in a world just rebuilt, which has no contact points yet
+        w.refresh()
+        assert not w.contacts(b) and w.near(b, 0.001) == {w.ground}
         assert w.kinetic_energy(b) < 1e-6
 
 

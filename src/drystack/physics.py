@@ -433,7 +433,8 @@ class World:
 
     def near(self, body: int, within_m: float) -> set[int]:
         """Bodies closer than ``within_m`` to ``body`` (the ground included), from the shapes
-        alone: unlike :meth:`touching`, it needs no step since the last change."""
+        alone: unlike the contact points (:meth:`contacts`), it needs no step since
+        the last change."""
         pb, c = self.pb, self.client
         lo, hi = pb.getAABB(body, -1, physicsClientId=c)
         grow = np.full(3, within_m)
@@ -446,10 +447,6 @@ class World:
     def held_still(self, poses: dict[int, Pose], tolerance_m: float) -> bool:
         """Whether every body of ``poses`` ({body: pose then}) is within ``tolerance_m`` of it."""
         return all(translation_distance(p, self.pose(b)) <= tolerance_m for b, p in poses.items())
-
-    def touching(self, body: int) -> set[int]:
-        """Bodies in contact with ``body`` (the ground included)."""
-        return {cp[2] for cp in self.pb.getContactPoints(bodyA=body, physicsClientId=self.client)}
 
     def heights(self, xy: np.ndarray, top_m: float = 5.0) -> np.ndarray:
         """Height of the first surface hit by a vertical ray down at each (x, y), m; 0 on bare
