@@ -12,6 +12,7 @@ candidate runs and every wall are kept in results/speed-runs/ and not run again.
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
 import math
 import time
@@ -28,6 +29,7 @@ from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
+from drystack.support import SupportConfig
 from drystack.targets import Wall
 from drystack.verify import verify
 
@@ -153,7 +155,8 @@ def candidates_section(stones, ks, n, seed):
 
 
 SETTINGS = {
-    # The paper's Algorithm 1: uniform orientations, every placed stone simulated.
+    # The paper's Algorithm 1: uniform orientations, every placed stone simulated (and, in
+    # plan_one, the support polygon of contact points).
     "paper": lambda base: replace(base, sampler="uniform", dynamics="full"),
     # drystack's flat orientations, every placed stone simulated.
     "flat, full": lambda base: replace(base, sampler="flat", dynamics="full"),
@@ -164,18 +167,22 @@ SETTINGS = {
 
 def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | None = None) -> dict:
     """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
+    base = PlannerConfig()
+    config = replace(
+        base, feasible=SETTINGS[setting](base.feasible), max_candidates_per_placement=budget
+    )
+    if setting == "paper":  # the paper's support polygon: the engine's contact points
+        config = replace(config, support=SupportConfig(method="contacts"))
+    # the settings' hash names the folder, so that a changed default is planned afresh
+    key = hashlib.sha256(json.dumps(config.to_json(), sort_keys=True).encode()).hexdigest()[:10]
     name = setting.replace(", ", "-")
-    folder = RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-seed-{seed}"
+    folder = RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())
     stones = [
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
-    base = PlannerConfig()
-    config = replace(
-        base, feasible=SETTINGS[setting](base.feasible), max_candidates_per_placement=budget
-    )
     t0 = time.perf_counter()
     plan = plan_wall(stones, wall, config=config, seed=seed)
     seconds = time.perf_counter() - t0

@@ -5,16 +5,23 @@ stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Re
 already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
-                              [--load-test W]
+                              [--load-test W] [--support geometric|contacts]
 
-With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); its
-walls are kept apart and written to results/wall-load-test.{json,md}.
+With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
+``--support geometric`` Filters 2-3 use the geometric support patch instead of the engine's
+contact points (the paper, the default). Their results are written to results/wall-load-test.*,
+results/wall-geometric.* or results/wall-load-test-geometric.*. Each set of settings keeps its
+walls in its own folder of results/wall-runs/, named by a hash of the planner settings, the
+wall, the stone count and the shake, so that a changed default is never answered from walls
+planned under the old one.
 """
 
 from __future__ import annotations
 
 import argparse
+import hashlib
 import json
+from dataclasses import replace
 
 import numpy as np
 from common import RESULTS, print_table, write_result
@@ -24,19 +31,42 @@ from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
+from drystack.support import SupportConfig
 from drystack.targets import Wall
 from drystack.verify import shake, verify
 
 
-def run_one(seed: int, n_stones: int, shake_mm: float, shake_hz: float, load: float) -> dict:
-    folder = RESULTS / "wall-runs" / (f"load-{load:g}" if load else "default") / f"seed-{seed}"
+def settings(load: float, support: str | None) -> tuple[str, PlannerConfig]:
+    """The name of the result and the planner settings for these options."""
+    config = PlannerConfig(load_test_weights=load)
+    name = "wall-load-test" if load else "wall"
+    if support is not None and support != config.support.method:
+        config = replace(config, support=SupportConfig(method=support))
+        name += f"-{support}"
+    return name, config
+
+
+def run_one(
+    seed: int, n_stones: int, shake_mm: float, shake_hz: float, name: str, config: PlannerConfig
+) -> dict:
+    key = json.dumps(
+        {
+            "planner": config.to_json(),
+            "wall": Wall().to_json(),
+            "stones": n_stones,
+            "shake": [shake_mm, shake_hz],
+        },
+        sort_keys=True,
+    )
+    digest = hashlib.sha256(key.encode()).hexdigest()[:10]
+    folder = RESULTS / "wall-runs" / f"{name}-{digest}" / f"seed-{seed}"
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())
     stones = [
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
-    plan = plan_wall(stones, Wall(), config=PlannerConfig(load_test_weights=load), seed=seed)
+    plan = plan_wall(stones, Wall(), config=config, seed=seed)
     plan = load_plan(save_plan(plan, folder / "plan.json"))  # verify what the file says
     ver = verify(plan, seconds=5.0, tolerance_m=0.01)
     sh = shake(plan, amplitude_m=shake_mm / 1000, frequency_hz=shake_hz, seconds=5.0)
@@ -66,10 +96,12 @@ def main() -> None:
     ap.add_argument("--shake-mm", type=float, default=2.0)
     ap.add_argument("--shake-hz", type=float, default=2.0)
     ap.add_argument("--load-test", type=float, default=0.0, metavar="W")
+    ap.add_argument("--support", choices=("contacts", "geometric"), default=None)
     args = ap.parse_args()
+    name, config = settings(args.load_test, args.support)
     results = []
     for seed in range(args.first_seed, args.first_seed + args.walls):
-        r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, args.load_test)
+        r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, name, config)
         print(
             f"seed {seed}: courses {r['stones_per_course']}, verify {'pass' if r['verify_passed'] else 'FAIL'}, {r['planning_seconds']:.0f} s",
             flush=True,
@@ -105,7 +137,9 @@ def main() -> None:
         ]
     )
     table = print_table(
-        f"Default wall (0.32 m x 0.07 m, 4 courses, {args.stones} shale stones), shake {args.shake_mm:g} mm at {args.shake_hz:g} Hz",
+        f"Default wall (0.32 m x 0.07 m, 4 courses, {args.stones} shale stones, support {config.support.method}"
+        + (f", load test {args.load_test:g}" if args.load_test else "")
+        + f"), shake {args.shake_mm:g} mm at {args.shake_hz:g} Hz",
         [
             "seed",
             "stones per course",
@@ -118,8 +152,9 @@ def main() -> None:
         ],
         rows,
     )
-    name = "wall-load-test" if args.load_test else "wall"
-    path = write_result(name, {"walls": results, "load_test_weights": args.load_test}, table)
+    path = write_result(
+        name, {"walls": results, "planner": config.to_json(), "wall": Wall().to_json()}, table
+    )
     print(f"\nwrote {path}")
 
 

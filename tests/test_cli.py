@@ -70,9 +70,17 @@ def test_python_m_drystack_runs():
 def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, capsys):
     out = tmp_path / "wall"
     args = ["wall", "--generate", "shale:6", "--seed", "2", "--length", "0.2", "--courses", "1"]
-    assert main([*args, "--orientations", "2", "--max-trials", "2", "--out", str(out)]) == 0
+    checks = ["--tilt-test", "2", "--max-commits", "4", "--corner-offset", "0.01"]
+    assert (
+        main([*args, *checks, "--orientations", "2", "--max-trials", "2", "--out", str(out)]) == 0
+    )
     for name in ("plan.json", "wall.png", "wall.glb"):
         assert (out / name).stat().st_size > 0
+    written = json.loads((out / "plan.json").read_text())
+    planner = written["parameters"]["planner"]
+    assert planner["tilt_test_deg"] == 2 and planner["max_commits"] == 4
+    assert written["target"]["corner_offset_m"] == 0.01
+    assert planner["support"]["method"] == "contacts"  # the paper's, the default
     assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "wall.glb").read_bytes()[:4] == b"glTF"
     assert "course" in capsys.readouterr().out

@@ -210,3 +210,18 @@ def test_arm_places_a_tower_without_passing_through_stones(tower_plan, tmp_path)
     result = execute_trial(plan, ErrorModel.zero(), arm=ArmConfig())
     assert [s.outcome for s in result.steps] == ["success"] * 3
     assert all(s.displacement_m < 0.003 and s.arm_penetration_m < 0.002 for s in result.steps)
+
+
+def test_replanning_measures_support_as_the_plan_was_planned():
+    from dataclasses import replace
+
+    from drystack.execute import _support_config
+    from drystack.planner import PlannerConfig
+    from drystack.support import SupportConfig
+
+    config = replace(PlannerConfig(), support=SupportConfig(method="geometric", gap_m=0.002))
+    planned = Plan({}, {}, [], 0, parameters={"planner": config.to_json()})
+    assert _support_config(planned) == config.support
+    assert _support_config(Plan({}, {}, [], 0)).method == "contacts"  # a plan that says nothing
+    foreign = Plan({}, {}, [], 0, parameters={"planner": {"support": {"method": "telepathy"}}})
+    assert _support_config(foreign).method == "contacts"

@@ -88,6 +88,18 @@ def test_a_candidate_budget_stops_a_placement_after_the_trial_that_spends_it(sha
     assert trials(1) and all(t == (1, True) for t in trials(1))
 
 
+def test_a_failed_commit_check_is_recorded_by_name(shale_stones):
+    from dataclasses import replace
+
+    # on a 60 deg tilt every stone slides off the ground: each chosen pose fails the tilt check
+    config = replace(CONFIG, tilt_test_deg=60.0, max_trials=1, max_commits=2)
+    plan = plan_wall(shale_stones, WALL, config=config, seed=4)
+    trials = [t for r in plan.metrics["placements"] for t in r["trials"]]
+    assert not plan.steps and any(t["unstable"] for t in trials)
+    for t in trials:
+        assert t["failed_checks"] == ({"tilt": t["unstable"]} if t["unstable"] else {})
+
+
 def test_the_load_test_rejects_a_stone_that_stands_alone_but_tips_under_the_next():
     """Box b on box a: 5 mm inside a's edge it stands, but tips when pressed near its outer
     end; centred it carries the same load."""

@@ -28,7 +28,7 @@ from rich.progress import (
 from rich.table import Table
 
 from drystack import __version__
-from drystack.argtypes import positive_float, positive_int
+from drystack.argtypes import non_negative_float, positive_float, positive_int
 from drystack.errors import DrystackError, DrystackWarning
 
 console = Console()
@@ -294,7 +294,12 @@ def cmd_wall(args) -> int:
 
     out = Path(args.out)
     try:
-        wall = Wall(length_m=args.length, thickness_m=args.thickness, courses=args.courses)
+        wall = Wall(
+            length_m=args.length,
+            thickness_m=args.thickness,
+            courses=args.courses,
+            corner_offset_m=args.corner_offset,
+        )
     except ValueError as e:
         raise DrystackError(str(e)) from None
     stones = load_stones(args)
@@ -312,6 +317,8 @@ def cmd_wall(args) -> int:
         support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
         load_test_weights=args.load_test,
+        max_commits=args.max_commits,
+        tilt_test_deg=args.tilt_test,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
     )
@@ -499,6 +506,14 @@ def build_parser() -> argparse.ArgumentParser:
     wall.add_argument(
         "--courses", type=positive_int, default=4, help="number of courses (default 4)"
     )
+    wall.add_argument(
+        "--corner-offset",
+        type=float,
+        default=None,
+        metavar="M",
+        help="how far inward of the CoM of the outermost stone below an upper corner stone's "
+        "release band is centred, m (default: half the band, so that the band starts over that stone's CoM)",
+    )
     wall.add_argument("--seed", type=int, default=0)
     wall.add_argument(
         "--policy",
@@ -544,6 +559,22 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="W",
         help="keep a placement only if the structure holds still while W mean stone weights "
         "press on the new stone's top, at its centre and toward each side (default 0: off)",
+    )
+    wall.add_argument(
+        "--tilt-test",
+        type=non_negative_float,
+        default=planner.tilt_test_deg,
+        metavar="DEG",
+        help="commit check: the structure must hold still under a base tilt of DEG toward each "
+        f"side (default {planner.tilt_test_deg:g}; 0: off)",
+    )
+    wall.add_argument(
+        "--max-commits",
+        type=positive_int,
+        metavar="N",
+        default=planner.max_commits,
+        help="poses of a stone's filtered set tried, one after another, until the wall stands "
+        f"with one (default {planner.max_commits})",
     )
     wall.add_argument(
         "--support",

@@ -62,6 +62,7 @@ from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, TowerFilter, WallFilter
 from drystack.stones import Stone
+from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower, Wall
 
 OUTCOMES = ("success", "poor_placement", "collapse")
@@ -456,6 +457,16 @@ def _feasible_config(plan: Plan) -> FeasibleConfig:
         return FeasibleConfig()
 
 
+def _support_config(plan: Plan) -> SupportConfig:
+    """The plan's own support-polygon settings (from its parameters), else the defaults."""
+    stored = plan.parameters.get("planner", {}).get("support", {}) if plan.parameters else {}
+    known = {f.name for f in fields(SupportConfig)}
+    try:
+        return SupportConfig(**{k: v for k, v in (stored or {}).items() if k in known})
+    except (TypeError, ValueError):
+        return SupportConfig()
+
+
 def target_of(plan: Plan) -> Wall | Tower | None:
     """The plan's target as an object (None for a target drystack does not know)."""
     t = dict(plan.target or {})
@@ -487,6 +498,7 @@ class _Replanner:
         self.config = config
         self.physics = physics
         self.feasible = _feasible_config(plan)
+        self.support = _support_config(plan)
         self.target = target_of(plan)
         planner = plan.parameters.get("planner", {}) if plan.parameters else {}
         self.flat_tol = np.radians(float(planner.get("flat_tolerance_deg", 5.0)))
@@ -604,6 +616,8 @@ class _Replanner:
                     ground=world.ground,
                     placed_com=placed_com,
                     previous_com=target.base if last is None else np.array(last.com),
+                    support=self.support,
+                    world=world,
                 )
                 out.append(Candidate(fp, feats, True))
             return out, PlacementContext(role="tower", course=step.course), TowerFilter()
@@ -624,6 +638,8 @@ class _Replanner:
                 previous_com=None if last is None else np.array(last.com),
                 left_com=None if left is None else np.array(left.com),
                 right_com=None if right is None else np.array(right.com),
+                support=self.support,
+                world=world,
             )
             inward = slopes_inward(
                 feats.top_normal,

@@ -40,7 +40,6 @@ class PlannerConfig:
     placement; ``flat_tolerance_deg`` the top slope below which a top counts as flat (inward),
     ``max_top_slope_deg`` the steepest top that still counts as inward sloping (Filter 1).
 
-
     Beyond the paper, a chosen pose is committed only if the whole structure then stands for
     ``commit_seconds`` with no stone moving more than ``commit_tolerance_m`` (stones that pass
     the feasible test can still creep off over seconds), survives a base tilt of
@@ -51,7 +50,17 @@ class PlannerConfig:
     starves the courses above it). Else up to ``max_commits`` poses of the filtered set are
     tried. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
     fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
-    3.5 / 3.2 / 2.5 / 1.2 without; ``results/wall-load-test.md``).
+    3.5 / 2.8 / 3.0 / 0.2 without (``results/wall-load-test.md``, planned before f1efc94 with
+    reseeding on; ``results/wall.md``), and trying up to 50 poses instead of 3 did not mend that
+    (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
+    --max-commits 50``). Failed commit checks are recorded per trial
+    under ``failed_checks`` (``stand``, ``tilt``, ``load``).
+
+    ``support`` measures the support polygon of Filters 2-3: from the engine's contact points
+    by default (the paper), or geometrically (``SupportConfig(method="geometric")``). Over seeds
+    1-4 of the default wall the geometric patch built 4.5 / 3.2 / 3.2 / 0.8 stones per course
+    against 3.5 / 2.8 / 3.0 / 0.2, but 2 of its 4 walls failed verify against none
+    (``results/wall-geometric.md``, ``results/wall.md``), so it is not the default.
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
@@ -282,6 +291,7 @@ class WallPlanner:
                 "sizes": decision.sizes,
                 "outcomes": dict(run.reasons),
                 "unstable": 0,
+                "failed_checks": {},
             }
             record.trials.append(trace)
             pool = list(candidates)
@@ -289,7 +299,8 @@ class WallPlanner:
                 if decision.index is None:
                     break
                 chosen = pool[decision.index]
-                if self._commit(stone, chosen):
+                failure = self._commit(stone, chosen)
+                if failure is None:
                     body = self.world.body(stone)
                     self.placed[body] = self._placed_stone(body, stone.id, course, role)
                     self._refresh_placed()
@@ -307,9 +318,11 @@ class WallPlanner:
                     self.steps.append(step)
                     record.step = step
                     return step
-                # It stood for the rest check but not once the structure had time to move:
-                # choose again among the others.
+                # It passed the feasible test but failed a commit check: choose again among
+                # the others.
                 trace["unstable"] += 1
+                checks = trace["failed_checks"]
+                checks[failure] = checks.get(failure, 0) + 1
                 pool.pop(decision.index)
                 decision = self.policy.choose(pool, context, self.rng)
         return None
@@ -323,8 +336,9 @@ class WallPlanner:
             cfg.max_seconds_per_placement is not None and seconds >= cfg.max_seconds_per_placement
         )
 
-    def _commit(self, stone: Stone, chosen: Candidate) -> bool:
-        """Place ``stone`` at the chosen pose and keep it there only if the structure is sound.
+    def _commit(self, stone: Stone, chosen: Candidate) -> str | None:
+        """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
+        returns None if kept, else the check it failed (``stand``, ``tilt`` or ``load``).
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -348,8 +362,8 @@ class WallPlanner:
             bodies = [*self.placed, body]
             poses = {b: world.pose(b) for b in bodies}
             world.step(int(round(cfg.commit_seconds / dt)))
-            sound = self._still(poses)
-            if sound and cfg.tilt_test_deg > 0:
+            failure = None if self._still(poses) else "stand"
+            if failure is None and cfg.tilt_test_deg > 0:
                 standing = world.save_state()
                 g = cfg.physics.gravity_m_s2
                 a = np.radians(cfg.tilt_test_deg)
@@ -365,13 +379,13 @@ class WallPlanner:
                     world.step(int(round(cfg.tilt_test_s / dt)))
                     world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
                     if not self._still(start):
-                        sound = False
+                        failure = "tilt"
                         break
                 world.restore_state(standing)
                 world.remove_state(standing)
-            if sound and cfg.load_test_weights > 0:
+            if failure is None and cfg.load_test_weights > 0:
                 force = cfg.load_test_weights * self._mean_mass_kg * cfg.physics.gravity_m_s2
-                sound = carries_load(
+                carried = carries_load(
                     world,
                     body,
                     bodies,
@@ -380,11 +394,12 @@ class WallPlanner:
                     cfg.load_test_s,
                     cfg.commit_tolerance_m,
                 )
-            if sound:
-                return True
+                failure = None if carried else "load"
+            if failure is None:
+                return None
             world.restore_state(before)
             world.set_static(body, True)
-            return False
+            return failure
         finally:
             world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
             world.remove_state(before)
