@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import hashlib
+import json
 import platform
 import sys
 import time
@@ -46,6 +48,12 @@ def build_pile(
         world.step(240)
         bodies.append(b)
     return bodies
+
+
+def settings_digest(settings: dict) -> str:
+    """A short hash of JSON-ready settings, naming the folder where runs made with them are
+    kept, so that runs under changed settings (a new default) are never taken for them."""
+    return hashlib.sha256(json.dumps(settings, sort_keys=True).encode()).hexdigest()[:10]
 
 
 def print_table(title: str, header: list[str], rows: list[list]) -> str:

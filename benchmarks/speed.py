@@ -12,14 +12,13 @@ candidate runs and every wall are kept in results/speed-runs/ and not run again.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 import math
 import time
 from dataclasses import replace
 
 import numpy as np
-from common import RESULTS, build_pile, print_table, write_result
+from common import RESULTS, build_pile, print_table, settings_digest, write_result
 
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
@@ -174,7 +173,7 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | N
     if setting == "paper":  # the paper's support polygon: the engine's contact points
         config = replace(config, support=SupportConfig(method="contacts"))
     # the settings' hash names the folder, so that a changed default is planned afresh
-    key = hashlib.sha256(json.dumps(config.to_json(), sort_keys=True).encode()).hexdigest()[:10]
+    key = settings_digest(config.to_json())
     name = setting.replace(", ", "-")
     folder = RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
     done = folder / "result.json"

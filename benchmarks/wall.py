@@ -19,12 +19,11 @@ planned under the old one.
 from __future__ import annotations
 
 import argparse
-import hashlib
 import json
 from dataclasses import replace
 
 import numpy as np
-from common import RESULTS, print_table, write_result
+from common import RESULTS, print_table, settings_digest, write_result
 
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan
@@ -49,16 +48,14 @@ def settings(load: float, support: str | None) -> tuple[str, PlannerConfig]:
 def run_one(
     seed: int, n_stones: int, shake_mm: float, shake_hz: float, name: str, config: PlannerConfig
 ) -> dict:
-    key = json.dumps(
+    digest = settings_digest(
         {
             "planner": config.to_json(),
             "wall": Wall().to_json(),
             "stones": n_stones,
             "shake": [shake_mm, shake_hz],
-        },
-        sort_keys=True,
+        }
     )
-    digest = hashlib.sha256(key.encode()).hexdigest()[:10]
     folder = RESULTS / "wall-runs" / f"{name}-{digest}" / f"seed-{seed}"
     done = folder / "result.json"
     if done.exists():
