@@ -100,6 +100,19 @@ def test_a_failed_commit_check_is_recorded_by_name(shale_stones):
         assert t["failed_checks"] == ({"tilt": t["unstable"]} if t["unstable"] else {})
 
 
+def test_a_commit_fails_when_a_stone_lies_off_its_planned_pose(shale_stones, one_course):
+    from dataclasses import replace
+
+    # settled stones still creep by micrometres over the 2 s stand: a drift limit of 1 nm
+    # fails every commit by name, while the default (3 mm) kept the course's stones
+    config = replace(CONFIG, plan_drift_m=1e-9, max_trials=1, max_commits=2)
+    plan = plan_wall(shale_stones, WALL, config=config, seed=4)
+    trials = [t for r in plan.metrics["placements"] for t in r["trials"]]
+    assert not plan.steps and any(t["unstable"] for t in trials)
+    assert all(set(t["failed_checks"]) <= {"drift"} for t in trials)
+    assert CONFIG.plan_drift_m == 0.003 and len(one_course.steps) >= 2
+
+
 def test_the_load_test_rejects_a_stone_that_stands_alone_but_tips_under_the_next():
     """Box b on box a: 5 mm inside a's edge it stands, but tips when pressed near its outer
     end; centred it carries the same load."""

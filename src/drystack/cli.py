@@ -319,6 +319,7 @@ def cmd_wall(args) -> int:
         load_test_weights=args.load_test,
         max_commits=args.max_commits,
         tilt_test_deg=args.tilt_test,
+        plan_drift_m=args.plan_drift / 1000 if args.plan_drift > 0 else None,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
     )
@@ -567,6 +568,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="DEG",
         help="commit check: the structure must hold still under a base tilt of DEG toward each "
         f"side (default {planner.tilt_test_deg:g}; 0: off)",
+    )
+    drift_mm = 0.0 if planner.plan_drift_m is None else 1000 * planner.plan_drift_m
+    wall.add_argument(
+        "--plan-drift",
+        type=non_negative_float,
+        default=drift_mm,
+        metavar="MM",
+        help="commit check: no placed stone may lie more than MM mm from its pose in the plan "
+        f"(placed stones creep under new ones; default {drift_mm:g}; 0: off)",
     )
     wall.add_argument(
         "--max-commits",

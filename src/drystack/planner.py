@@ -48,13 +48,18 @@ class PlannerConfig:
     ``load_test_offset`` of its half extents toward each side (as a mason presses on a stone
     to see whether it rocks; a stone that stands alone but tips under the next course's stone
     starves the courses above it). Else up to ``max_commits`` poses of the filtered set are
-    tried. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
+    tried. A commit also fails (``drift``) if any placed stone then lies more than
+    ``plan_drift_m`` from the pose the plan records for it (None: no such check): placed stones
+    stay dynamic and creep under the stones put on them, and a structure planned on crept
+    stones does not stand when rebuilt from the plan's poses (the two plans of
+    ``results/wall-geometric.md`` that failed verify had crept 4.1 and 8.6 mm while planned; the
+    ones that passed at most 1.8 mm). ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
     fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
     3.5 / 2.8 / 3.0 / 0.2 without (``results/wall-load-test.md``, planned before f1efc94 with
     reseeding on; ``results/wall.md``), and trying up to 50 poses instead of 3 did not mend that
     (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
     --max-commits 50``). Failed commit checks are recorded per trial
-    under ``failed_checks`` (``stand``, ``tilt``, ``load``).
+    under ``failed_checks`` (``stand``, ``tilt``, ``load``, ``drift``).
 
     ``support`` measures the support polygon of Filters 2-3: from the engine's contact points
     by default (the paper), or geometrically (``SupportConfig(method="geometric")``). Over seeds
@@ -79,6 +84,7 @@ class PlannerConfig:
     tilt_test_deg: float = 3.0
     tilt_test_s: float = 0.5
     commit_tolerance_m: float = 0.003
+    plan_drift_m: float | None = 0.003
     max_commits: int = 3
     load_test_weights: float = 0.0
     load_test_s: float = 0.25
@@ -338,7 +344,8 @@ class WallPlanner:
 
     def _commit(self, stone: Stone, chosen: Candidate) -> str | None:
         """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
-        returns None if kept, else the check it failed (``stand``, ``tilt`` or ``load``).
+        returns None if kept, else the check it failed (``stand``, ``tilt``, ``load`` or
+        ``drift``).
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -346,7 +353,9 @@ class WallPlanner:
         each), none moves more than that either. The tilt test probes how marginal a balance is
         (a pose that stands only exactly as simulated falls when rebuilt a millimetre off); the
         structure is restored to its state before the test, so the test leaves no trace in the
-        plan. If unsound, the structure is restored as it was before the placement.
+        plan. And no placed stone (the new one included) lies more than ``plan_drift_m`` from
+        its pose in the plan. If unsound, the structure is restored as it was before the
+        placement.
         """
         world = self.world
         cfg = self.config
@@ -395,6 +404,10 @@ class WallPlanner:
                     cfg.commit_tolerance_m,
                 )
                 failure = None if carried else "load"
+            if failure is None and cfg.plan_drift_m is not None:
+                planned = {world.body_of(st.stone): st.pose for st in self.steps}
+                planned[body] = chosen.pose.pose
+                failure = None if world.held_still(planned, cfg.plan_drift_m) else "drift"
             if failure is None:
                 return None
             world.restore_state(before)
