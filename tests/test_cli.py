@@ -71,7 +71,7 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     out = tmp_path / "wall"
     args = ["wall", "--generate", "shale:6", "--seed", "2", "--length", "0.2", "--courses", "1"]
     checks = ["--tilt-test", "2", "--max-commits", "4", "--corner-offset", "0.01"]
-    checks += ["--plan-drift", "4"]
+    checks += ["--plan-drift", "4", "--bed-probes", "6"]
     assert (
         main([*args, *checks, "--orientations", "2", "--max-trials", "2", "--out", str(out)]) == 0
     )
@@ -80,7 +80,7 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     written = json.loads((out / "plan.json").read_text())
     planner = written["parameters"]["planner"]
     assert planner["tilt_test_deg"] == 2 and planner["max_commits"] == 4
-    assert planner["plan_drift_m"] == 0.004
+    assert planner["plan_drift_m"] == 0.004 and planner["bed_probes"] == 6
     assert written["target"]["corner_offset_m"] == 0.01
     assert planner["support"]["method"] == "contacts"  # the paper's, the default
     assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -113,6 +113,34 @@ def test_a_commit_fails_when_a_stone_lies_off_its_planned_pose(shale_stones, one
     assert CONFIG.plan_drift_m == 0.003 and len(one_course.steps) >= 2
 
 
+def test_a_bed_bears_a_probe_stone_when_flat_but_not_when_steep():
+    """A slab released over a flat box comes to rest on it; over a 40 deg ramp (steeper than
+    friction 0.7 holds) it slides off, so the ramp is no bed for the next course."""
+    import trimesh
+
+    from drystack.feasible import Region
+    from drystack.geometry import Pose
+    from drystack.physics import World
+    from drystack.planner import bears
+    from drystack.stones import stone_from_mesh
+
+    slab = stone_from_mesh(trimesh.creation.box([0.06, 0.05, 0.02]), "slab")
+    box = stone_from_mesh(trimesh.creation.box([0.1, 0.06, 0.04]), "box")
+    rise = 0.1 * np.tan(np.radians(40))
+    ramp_points = [[x, y, z] for x in (-0.05, 0.05) for y in (-0.03, 0.03) for z in (0.0, 0.01)]
+    ramp_points += [[0.05, y, 0.01 + rise] for y in (-0.03, 0.03)]
+    ramp = stone_from_mesh(trimesh.convex.convex_hull(ramp_points), "ramp")
+    config = FeasibleConfig(sampler="flat", orientations_per_position=2)
+    verdicts = {}
+    for bed in (box, ramp):
+        with World() as w:
+            lowest = bed.vertices[:, 2].min()
+            body = w.add_stone(bed, Pose((0.0, 0.0, -lowest + 1e-4)), static=True)
+            region = Region(-0.015, 0.015, -0.005, 0.005)
+            verdicts[bed.id] = bears(w, slab, body, region, config, np.random.default_rng(0))
+    assert verdicts == {"box": True, "ramp": False}
+
+
 def test_the_load_test_rejects_a_stone_that_stands_alone_but_tips_under_the_next():
     """Box b on box a: 5 mm inside a's edge it stands, but tips when pressed near its outer
     end; centred it carries the same load."""

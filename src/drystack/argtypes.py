@@ -35,3 +35,10 @@ def positive_int(text: str) -> int:
     if v < 1:
         raise argparse.ArgumentTypeError(f"expected at least 1, got {text}")
     return v
+
+
+def non_negative_int(text: str) -> int:
+    v = _number(text, int, "a whole number")
+    if v < 0:
+        raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
+    return v

@@ -28,7 +28,7 @@ from rich.progress import (
 from rich.table import Table
 
 from drystack import __version__
-from drystack.argtypes import non_negative_float, positive_float, positive_int
+from drystack.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from drystack.errors import DrystackError, DrystackWarning
 
 console = Console()
@@ -320,6 +320,7 @@ def cmd_wall(args) -> int:
         max_commits=args.max_commits,
         tilt_test_deg=args.tilt_test,
         plan_drift_m=args.plan_drift / 1000 if args.plan_drift > 0 else None,
+        bed_probes=args.bed_probes,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
     )
@@ -577,6 +578,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="MM",
         help="commit check: no placed stone may lie more than MM mm from its pose in the plan "
         f"(placed stones creep under new ones; default {drift_mm:g}; 0: off)",
+    )
+    wall.add_argument(
+        "--bed-probes",
+        type=non_negative_int,
+        default=planner.bed_probes,
+        metavar="N",
+        help="commit check below the top course: a remaining stone released N times over the "
+        f"new stone's top must come to rest on it at least once (default {planner.bed_probes}: off)",
     )
     wall.add_argument(
         "--max-commits",

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -26,7 +26,7 @@ from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone
 from drystack.support import SupportConfig
-from drystack.targets import PlacedStone, Wall
+from drystack.targets import PlacedStone, Wall, supporters
 
 if TYPE_CHECKING:
     from drystack.parallel import CandidatePool
@@ -53,7 +53,11 @@ class PlannerConfig:
     stay dynamic and creep under the stones put on them, and a structure planned on crept
     stones does not stand when rebuilt from the plan's poses (the two plans of
     ``results/wall-geometric.md`` that failed verify had crept 4.1 and 8.6 mm while planned; the
-    ones that passed at most 1.8 mm). ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
+    ones that passed at most 1.8 mm). With ``bed_probes`` > 0, a stone below the top course
+    must also bear the next course (``bed``): a remaining stone of median mass, released as a
+    candidate (Algorithm 1) ``bed_probes`` times over the new stone's top (its CoM within
+    ``bed_probe_reach_m`` of the new stone's along the wall), must stay on it at least once; a
+    bed no stone can rest on is where the next course starves. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
     fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
     3.5 / 2.8 / 3.0 / 0.2 without (``results/wall-load-test.md``, planned before f1efc94 with
     reseeding on; ``results/wall.md``), and trying up to 50 poses instead of 3 did not mend that
@@ -85,6 +89,8 @@ class PlannerConfig:
     tilt_test_s: float = 0.5
     commit_tolerance_m: float = 0.003
     plan_drift_m: float | None = 0.003
+    bed_probes: int = 0
+    bed_probe_reach_m: float = 0.015
     max_commits: int = 3
     load_test_weights: float = 0.0
     load_test_s: float = 0.25
@@ -305,7 +311,7 @@ class WallPlanner:
                 if decision.index is None:
                     break
                 chosen = pool[decision.index]
-                failure = self._commit(stone, chosen)
+                failure = self._commit(stone, chosen, course)
                 if failure is None:
                     body = self.world.body(stone)
                     self.placed[body] = self._placed_stone(body, stone.id, course, role)
@@ -342,10 +348,10 @@ class WallPlanner:
             cfg.max_seconds_per_placement is not None and seconds >= cfg.max_seconds_per_placement
         )
 
-    def _commit(self, stone: Stone, chosen: Candidate) -> str | None:
+    def _commit(self, stone: Stone, chosen: Candidate, course: int) -> str | None:
         """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
-        returns None if kept, else the check it failed (``stand``, ``tilt``, ``load`` or
-        ``drift``).
+        returns None if kept, else the check it failed (``stand``, ``tilt``, ``load``,
+        ``drift`` or ``bed``).
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -408,6 +414,8 @@ class WallPlanner:
                 planned = {world.body_of(st.stone): st.pose for st in self.steps}
                 planned[body] = chosen.pose.pose
                 failure = None if world.held_still(planned, cfg.plan_drift_m) else "drift"
+            if failure is None and cfg.bed_probes > 0 and course < self.wall.courses - 1:
+                failure = None if self._bears_next_course(stone, body) else "bed"
             if failure is None:
                 return None
             world.restore_state(before)
@@ -416,6 +424,23 @@ class WallPlanner:
         finally:
             world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
             world.remove_state(before)
+
+    def _bears_next_course(self, stone: Stone, body: int) -> bool:
+        """Whether a remaining stone of median mass, released ``bed_probes`` times over the top
+        of ``body`` (just placed), comes to rest on it at least once (the structure is left as
+        it was)."""
+        cfg = self.config
+        others = sorted((s for s in self.remaining if s is not stone), key=lambda s: s.mass_kg)
+        if not others:
+            return True
+        probe = others[len(others) // 2]
+        x, y, _ = self.world.pose(body).position
+        reach, h = cfg.bed_probe_reach_m, self.wall.release_half_width_m
+        region = Region(x - reach, x + reach, y - h, y + h)
+        grid = len(region.grid(cfg.feasible.grid_step_m))
+        probes = replace(cfg.feasible, orientations_per_position=max(1, -(-cfg.bed_probes // grid)))
+        rng = np.random.default_rng(self.rng.integers(2**63))
+        return bears(self.world, probe, body, region, probes, rng, self.pool)
 
     def _still(self, poses: dict) -> bool:
         return self.world.held_still(poses, self.config.commit_tolerance_m)
@@ -482,6 +507,21 @@ class WallPlanner:
         """Placed stones are dynamic and settle a little under new ones: keep their records current."""
         for b, p in list(self.placed.items()):
             self.placed[b] = self._placed_stone(b, p.stone_id, p.course, p.role)
+
+
+def bears(
+    world: World,
+    probe: Stone,
+    body: int,
+    region: Region,
+    config: FeasibleConfig,
+    rng: np.random.Generator,
+    pool: CandidatePool | None = None,
+) -> bool:
+    """Whether ``probe``, released over ``region`` as Algorithm 1's candidates, comes to rest on
+    ``body`` (held up by it) at least once. The structure is left as it was."""
+    run = feasible_poses(world, probe, region, config, rng, pool=pool)
+    return any(body in supporters(fp) for fp in run.poses)
 
 
 def carries_load(
