@@ -5,12 +5,15 @@ stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Re
 already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
-                              [--load-test W] [--support geometric|contacts]
+                              [--load-test W] [--support geometric|contacts] [--bed-probes N]
+                              [--plan-drift MM]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support geometric`` Filters 2-3 use the geometric support patch instead of the engine's
-contact points (the paper, the default). Their results are written to results/wall-load-test.*,
-results/wall-geometric.* or results/wall-load-test-geometric.*. Each set of settings keeps its
+contact points (the paper, the default); with ``--bed-probes N`` the planner's bed check is on
+(``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off).
+Their results are written to results/wall-load-test.*, results/wall-bed12.*,
+results/wall-geometric.*, results/wall-bed12-geometric.*, results/wall-drift0.* and so on. Each set of settings keeps its
 walls in its own folder of results/wall-runs/, named by a hash of the planner settings, the
 wall, the stone count and the shake, so that a changed default is never answered from walls
 planned under the old one.
@@ -25,6 +28,7 @@ from dataclasses import replace
 import numpy as np
 from common import RESULTS, print_table, settings_digest, write_result
 
+from drystack.argtypes import non_negative_float, non_negative_int
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
@@ -35,10 +39,18 @@ from drystack.targets import Wall
 from drystack.verify import shake, verify
 
 
-def settings(load: float, support: str | None) -> tuple[str, PlannerConfig]:
-    """The name of the result and the planner settings for these options."""
-    config = PlannerConfig(load_test_weights=load)
+def settings(
+    load: float, support: str | None, bed_probes: int = 0, drift_mm: float | None = None
+) -> tuple[str, PlannerConfig]:
+    """The name of the result and the planner settings for these options (``drift_mm``: the
+    drift check's limit, 0 off, None the default)."""
+    config = PlannerConfig(load_test_weights=load, bed_probes=bed_probes)
     name = "wall-load-test" if load else "wall"
+    if bed_probes:
+        name += f"-bed{bed_probes}"
+    if drift_mm is not None:
+        config = replace(config, plan_drift_m=drift_mm / 1000 if drift_mm > 0 else None)
+        name += f"-drift{drift_mm:g}"
     if support is not None and support != config.support.method:
         config = replace(config, support=SupportConfig(method=support))
         name += f"-{support}"
@@ -94,8 +106,10 @@ def main() -> None:
     ap.add_argument("--shake-hz", type=float, default=2.0)
     ap.add_argument("--load-test", type=float, default=0.0, metavar="W")
     ap.add_argument("--support", choices=("contacts", "geometric"), default=None)
+    ap.add_argument("--bed-probes", type=non_negative_int, default=0, metavar="N")
+    ap.add_argument("--plan-drift", type=non_negative_float, default=None, metavar="MM")
     args = ap.parse_args()
-    name, config = settings(args.load_test, args.support)
+    name, config = settings(args.load_test, args.support, args.bed_probes, args.plan_drift)
     results = []
     for seed in range(args.first_seed, args.first_seed + args.walls):
         r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, name, config)
@@ -136,6 +150,7 @@ def main() -> None:
     table = print_table(
         f"Default wall (0.32 m x 0.07 m, 4 courses, {args.stones} shale stones, support {config.support.method}"
         + (f", load test {args.load_test:g}" if args.load_test else "")
+        + (f", bed probes {args.bed_probes}" if args.bed_probes else "")
         + f"), shake {args.shake_mm:g} mm at {args.shake_hz:g} Hz",
         [
             "seed",

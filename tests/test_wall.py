@@ -100,17 +100,48 @@ def test_a_failed_commit_check_is_recorded_by_name(shale_stones):
         assert t["failed_checks"] == ({"tilt": t["unstable"]} if t["unstable"] else {})
 
 
-def test_a_commit_fails_when_a_stone_lies_off_its_planned_pose(shale_stones, one_course):
+def test_a_commit_fails_on_drift_when_a_stone_lies_off_its_planned_pose(shale_stones, one_course):
     from dataclasses import replace
 
     # settled stones still creep by micrometres over the 2 s stand: a drift limit of 1 nm
-    # fails every commit by name, while the default (3 mm) kept the course's stones
+    # fails every commit by name
     config = replace(CONFIG, plan_drift_m=1e-9, max_trials=1, max_commits=2)
     plan = plan_wall(shale_stones, WALL, config=config, seed=4)
     trials = [t for r in plan.metrics["placements"] for t in r["trials"]]
     assert not plan.steps and any(t["unstable"] for t in trials)
     assert all(set(t["failed_checks"]) <= {"drift"} for t in trials)
-    assert CONFIG.plan_drift_m == 0.003 and len(one_course.steps) >= 2
+    # with the default limit every stone of a kept plan ends within it
+    assert one_course.metrics["max_settling_m"] <= CONFIG.plan_drift_m
+
+
+def test_a_failed_bed_check_restores_the_wall_and_its_probes_agree_with_workers(
+    shale_stones, monkeypatch
+):
+    """Below the top course, each commit releases probes in a copy of the world; a failed
+    check undoes the commit (planning goes on) and the probes find the same with a pool."""
+    from dataclasses import replace
+
+    import drystack.planner as planner
+    from drystack.parallel import CandidatePool
+
+    real, seen = planner.bears, []
+
+    def bears_then_fail(*args, **kwargs):
+        seen.append(real(*args, **kwargs))
+        return False
+
+    monkeypatch.setattr(planner, "bears", bears_then_fail)
+    config = replace(CONFIG, bed_probes=4, max_trials=1, max_commits=2)
+    wall = Wall(length_m=0.2, thickness_m=0.07, courses=2)
+    serial = plan_wall(shale_stones, wall, config=config, seed=4)
+    probed, seen[:] = list(seen), []
+    with CandidatePool(2) as pool:
+        parallel = plan_wall(shale_stones, wall, config=config, seed=4, pool=pool)
+    trials = [t for r in serial.metrics["placements"] for t in r["trials"]]
+    assert not serial.steps and sum(t["unstable"] for t in trials) == len(probed) > 0
+    assert all(set(t["failed_checks"]) <= {"bed"} for t in trials)
+    assert any(probed)  # some probe did rest on a first-course stone
+    assert seen == probed and parallel.metrics["placements"] == serial.metrics["placements"]
 
 
 def test_a_bed_bears_a_probe_stone_when_flat_but_not_when_steep():

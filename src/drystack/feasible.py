@@ -471,19 +471,23 @@ def feasible_poses(
     rng: np.random.Generator | None = None,
     progress: Callable[[int, int], None] | None = None,
     pool: CandidatePool | None = None,
+    releases: int | None = None,
 ) -> FeasibleRun:
     """Algorithm 1: the feasible poses of ``stone`` over ``region`` of the current structure.
 
     The structure is every stone placed in ``world``; it is restored after each candidate and
-    left as it was. The stone must not be placed already. Same world, same rng state, same
-    result, bit for bit, with or without a ``pool`` of workers (see :func:`evaluate_starts`).
+    left as it was (the world is rebuilt first, see :func:`evaluate_starts`: saved states are
+    lost). The stone must not be placed already. Same world, same rng state, same result, bit
+    for bit, with or without a ``pool`` of workers. ``releases``: release only that many of the
+    grid's poses, drawn at random (None: all).
     """
     rng = rng if rng is not None else np.random.default_rng(0)
     t0 = time.perf_counter()
     _park(world, stone)
-    run = evaluate_starts(
-        world, stone, release_poses(world, stone, region, config, rng), config, progress, pool
-    )
+    starts = release_poses(world, stone, region, config, rng)
+    if releases is not None and releases < len(starts):
+        starts = [starts[i] for i in np.sort(rng.choice(len(starts), releases, replace=False))]
+    run = evaluate_starts(world, stone, starts, config, progress, pool)
     if config.reseed and run.settled:
         again = [
             release_pose(world, stone, p.p[:2], p.rotation, config.clearance_m)

@@ -48,22 +48,24 @@ class PlannerConfig:
     ``load_test_offset`` of its half extents toward each side (as a mason presses on a stone
     to see whether it rocks; a stone that stands alone but tips under the next course's stone
     starves the courses above it). Else up to ``max_commits`` poses of the filtered set are
-    tried. A commit also fails (``drift``) if any placed stone then lies more than
-    ``plan_drift_m`` from the pose the plan records for it (None: no such check): placed stones
-    stay dynamic and creep under the stones put on them, and a structure planned on crept
-    stones does not stand when rebuilt from the plan's poses (the two plans of
-    ``results/wall-geometric.md`` that failed verify had crept 4.1 and 8.6 mm while planned; the
-    ones that passed at most 1.8 mm). With ``bed_probes`` > 0, a stone below the top course
-    must also bear the next course (``bed``): a remaining stone of median mass, released as a
-    candidate (Algorithm 1) ``bed_probes`` times over the new stone's top (its CoM within
-    ``bed_probe_reach_m`` of the new stone's along the wall), must stay on it at least once; a
-    bed no stone can rest on is where the next course starves. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
+    tried. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
     fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
     3.5 / 2.8 / 3.0 / 0.2 without (``results/wall-load-test.md``, planned before f1efc94 with
     reseeding on; ``results/wall.md``), and trying up to 50 poses instead of 3 did not mend that
     (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
-    --max-commits 50``). Failed commit checks are recorded per trial
-    under ``failed_checks`` (``stand``, ``tilt``, ``load``, ``drift``).
+    --max-commits 50``).
+
+    A commit also fails (``drift``) if any placed stone's CoM then lies more than
+    ``plan_drift_m`` from where the plan puts it (None: no such check): placed stones stay
+    dynamic and creep under the stones put on them, and a structure planned on crept stones
+    does not stand when rebuilt from the plan's poses (the two plans of
+    ``results/wall-geometric.md`` that failed verify had crept 4.1 and 8.6 mm while planned; those
+    that passed, at most 1.8 mm). With ``bed_probes`` > 0, a stone below the top course must
+    also bear the next course (``bed``): a remaining stone of median mass, released
+    ``bed_probes`` times as Algorithm 1's candidates over the new stone's top (within
+    ``bed_probe_reach_m`` of its CoM along the wall), must come to rest on it at least once; a
+    bed no stone stays on is where the next course starves. Failed commit checks are recorded
+    per trial under ``failed_checks`` (``stand``, ``tilt``, ``load``, ``drift``, ``bed``).
 
     ``support`` measures the support polygon of Filters 2-3: from the engine's contact points
     by default (the paper), or geometrically (``SupportConfig(method="geometric")``). Over seeds
@@ -359,9 +361,10 @@ class WallPlanner:
         each), none moves more than that either. The tilt test probes how marginal a balance is
         (a pose that stands only exactly as simulated falls when rebuilt a millimetre off); the
         structure is restored to its state before the test, so the test leaves no trace in the
-        plan. And no placed stone (the new one included) lies more than ``plan_drift_m`` from
-        its pose in the plan. If unsound, the structure is restored as it was before the
-        placement.
+        plan. No placed stone's CoM (the new one's included) may then lie more than
+        ``plan_drift_m`` from its pose in the plan, and with ``bed_probes`` a stone below the
+        top course must bear a probe stone (:func:`bears`, in a copy of the world). If
+        unsound, the structure is restored as it was before the placement.
         """
         world = self.world
         cfg = self.config
@@ -427,8 +430,8 @@ class WallPlanner:
 
     def _bears_next_course(self, stone: Stone, body: int) -> bool:
         """Whether a remaining stone of median mass, released ``bed_probes`` times over the top
-        of ``body`` (just placed), comes to rest on it at least once (the structure is left as
-        it was)."""
+        of ``body`` (just placed), comes to rest on it at least once. Run in a copy of the
+        world, so that this world and its saved states are left as they are."""
         cfg = self.config
         others = sorted((s for s in self.remaining if s is not stone), key=lambda s: s.mass_kg)
         if not others:
@@ -438,9 +441,15 @@ class WallPlanner:
         reach, h = cfg.bed_probe_reach_m, self.wall.release_half_width_m
         region = Region(x - reach, x + reach, y - h, y + h)
         grid = len(region.grid(cfg.feasible.grid_step_m))
-        probes = replace(cfg.feasible, orientations_per_position=max(1, -(-cfg.bed_probes // grid)))
+        config = replace(
+            cfg.feasible,
+            orientations_per_position=max(1, -(-cfg.bed_probes // grid)),
+            reseed=False,
+        )
         rng = np.random.default_rng(self.rng.integers(2**63))
-        return bears(self.world, probe, body, region, probes, rng, self.pool)
+        stones = {s.id: s for s in self.stones}
+        with World.from_snapshot(self.world.snapshot(), stones, cfg.physics) as copy:
+            return bears(copy, probe, body, region, config, rng, cfg.bed_probes, self.pool)
 
     def _still(self, poses: dict) -> bool:
         return self.world.held_still(poses, self.config.commit_tolerance_m)
@@ -516,11 +525,14 @@ def bears(
     region: Region,
     config: FeasibleConfig,
     rng: np.random.Generator,
+    releases: int | None = None,
     pool: CandidatePool | None = None,
 ) -> bool:
-    """Whether ``probe``, released over ``region`` as Algorithm 1's candidates, comes to rest on
-    ``body`` (held up by it) at least once. The structure is left as it was."""
-    run = feasible_poses(world, probe, region, config, rng, pool=pool)
+    """Whether ``probe``, released over ``region`` as Algorithm 1's candidates (``releases`` of
+    them, None: the whole grid), comes to rest on ``body`` (held up by it) at least once. The
+    structure is left as it was, but ``world``'s saved states are lost (see
+    :func:`~drystack.feasible.feasible_poses`)."""
+    run = feasible_poses(world, probe, region, config, rng, pool=pool, releases=releases)
     return any(body in supporters(fp) for fp in run.poses)
 
 
