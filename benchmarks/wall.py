@@ -5,15 +5,15 @@ stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Re
 already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
-                              [--load-test W] [--support geometric|contacts] [--bed-probes N]
+                              [--load-test W] [--support contacts|geometric] [--bed-probes N]
                               [--plan-drift MM]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
-``--support geometric`` Filters 2-3 use the geometric support patch instead of the engine's
-contact points (the paper, the default); with ``--bed-probes N`` the planner's bed check is on
+``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
+geometric support patch (the default); with ``--bed-probes N`` the planner's bed check is on
 (``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off).
-Their results are written to results/wall-load-test.*, results/wall-bed12.*,
-results/wall-geometric.*, results/wall-bed12-geometric.*, results/wall-drift0.* and so on. Each set of settings keeps its
+Their results are written to results/wall-load-test.*, results/wall-bed12.*, results/wall-contacts.*,
+results/wall-bed12-contacts.*, results/wall-drift0.* and so on. Each set of settings keeps its
 walls in its own folder of results/wall-runs/, named by a hash of the planner settings, the
 wall, the stone count and the shake, so that a changed default is never answered from walls
 planned under the old one.

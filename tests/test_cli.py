@@ -82,7 +82,7 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     assert planner["tilt_test_deg"] == 2 and planner["max_commits"] == 4
     assert planner["plan_drift_m"] == 0.004 and planner["bed_probes"] == 6
     assert written["target"]["corner_offset_m"] == 0.01
-    assert planner["support"]["method"] == "contacts"  # the paper's, the default
+    assert planner["support"]["method"] == "geometric"  # the default (the paper's: contacts)
     assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "wall.glb").read_bytes()[:4] == b"glTF"
     assert "course" in capsys.readouterr().out

@@ -51,27 +51,29 @@ class PlannerConfig:
     tried. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
     fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
     3.5 / 2.8 / 3.0 / 0.2 without (``results/wall-load-test.md``, planned before f1efc94 with
-    reseeding on; ``results/wall.md``), and trying up to 50 poses instead of 3 did not mend that
+    reseeding on; ``results/wall-contacts.md``), and trying up to 50 poses instead of 3 did not mend that
     (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
     --max-commits 50``).
 
     A commit also fails (``drift``) if any placed stone's CoM then lies more than
     ``plan_drift_m`` from where the plan puts it (None: no such check): placed stones stay
     dynamic and creep under the stones put on them, and a structure planned on crept stones
-    does not stand when rebuilt from the plan's poses (the two plans of
-    ``results/wall-geometric.md`` that failed verify had crept 4.1 and 8.6 mm while planned; those
-    that passed, at most 1.8 mm). With ``bed_probes`` > 0, a stone below the top course must
+    does not stand when rebuilt from the plan's poses (without the check, the two geometric
+    walls of seeds 1-4 that failed verify had crept 4.1 and 8.6 mm while planned, those that
+    passed at most 1.8 mm; with it all four verify). With ``bed_probes`` > 0, a stone below the top course must
     also bear the next course (``bed``): a remaining stone of median mass, released
     ``bed_probes`` times as Algorithm 1's candidates over the new stone's top (within
     ``bed_probe_reach_m`` of its CoM along the wall), must come to rest on it at least once; a
     bed no stone stays on is where the next course starves. Failed commit checks are recorded
     per trial under ``failed_checks`` (``stand``, ``tilt``, ``load``, ``drift``, ``bed``).
 
-    ``support`` measures the support polygon of Filters 2-3: from the engine's contact points
-    by default (the paper), or geometrically (``SupportConfig(method="geometric")``). Over seeds
-    1-4 of the default wall the geometric patch built 4.5 / 3.2 / 3.2 / 0.8 stones per course
-    against 3.5 / 2.8 / 3.0 / 0.2, but 2 of its 4 walls failed verify against none
-    (``results/wall-geometric.md``, ``results/wall.md``), so it is not the default.
+    ``support`` measures the support polygon of Filters 2-3: geometrically by default
+    (``SupportConfig(method="geometric")``, the stone's surface within 1 mm of the structure),
+    or from the engine's contact points (``method="contacts"``, the paper). Over seeds 1-4 of
+    the default wall, with the drift check, the geometric patch built 4.5 / 3.2 / 3.0 / 0.5
+    stones per course and all 4 walls verify (``results/wall.md``); contact points built
+    3.5 / 2.8 / 3.0 / 0.2, also all verifying (``results/wall-contacts.md``). Without the drift
+    check 2 of the 4 geometric walls failed verify.
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
@@ -82,7 +84,7 @@ class PlannerConfig:
     )
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    support: SupportConfig = field(default_factory=SupportConfig)
+    support: SupportConfig = field(default_factory=lambda: SupportConfig(method="geometric"))
     max_trials: int = 8
     flat_tolerance_deg: float = 5.0
     max_top_slope_deg: float = 15.0
