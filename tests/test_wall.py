@@ -114,18 +114,6 @@ def test_a_commit_fails_on_drift_when_a_stone_lies_off_its_planned_pose(shale_st
     assert one_course.metrics["max_settling_m"] <= CONFIG.plan_drift_m
 
 
-def test_an_as_built_plan_records_where_the_stones_crept_to(shale_stones, one_course):
-    from dataclasses import replace
-
-    from drystack.geometry import translation_distance
-
-    built = plan_wall(shale_stones, WALL, config=replace(CONFIG, as_built=True), seed=4)
-    assert [s.stone for s in built.steps] == [s.stone for s in one_course.steps]
-    crept = [translation_distance(a.pose, b.pose) for a, b in zip(one_course.steps, built.steps)]
-    assert np.allclose(crept, one_course.metrics["settling_m"], atol=1e-9)
-    assert max(crept) > 0  # the stones did creep, so the two records differ
-
-
 def test_a_failed_bed_check_restores_the_wall_and_its_probes_agree_with_workers(
     shale_stones, monkeypatch
 ):

@@ -321,7 +321,6 @@ def cmd_wall(args) -> int:
         tilt_test_deg=args.tilt_test,
         plan_drift_m=args.plan_drift / 1000 if args.plan_drift > 0 else None,
         bed_probes=args.bed_probes,
-        as_built=args.as_built,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
     )
@@ -587,12 +586,6 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="N",
         help="commit check below the top course: a remaining stone released N times over the "
         f"new stone's top must come to rest on it at least once (default {planner.bed_probes}: off)",
-    )
-    wall.add_argument(
-        "--as-built",
-        action="store_true",
-        help="record each stone's pose in the finished wall (where it crept to under the stones "
-        "put on it) instead of where it was put",
     )
     wall.add_argument(
         "--max-commits",

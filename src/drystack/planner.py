@@ -66,9 +66,6 @@ class PlannerConfig:
     ``bed_probe_reach_m`` of its CoM along the wall), must come to rest on it at least once; a
     bed no stone stays on is where the next course starves. Failed commit checks are recorded
     per trial under ``failed_checks`` (``stand``, ``tilt``, ``load``, ``drift``, ``bed``).
-    With ``as_built`` the plan records each stone where it lies when the wall is finished (its
-    pose crept under the stones put on it since) instead of where it was put; the drift check
-    still compares with where it was put.
 
     ``support`` measures the support polygon of Filters 2-3: geometrically by default
     (``SupportConfig(method="geometric")``, the stone's surface within 1 mm of the structure),
@@ -100,7 +97,6 @@ class PlannerConfig:
     plan_drift_m: float | None = 0.003
     bed_probes: int = 0
     bed_probe_reach_m: float = 0.015
-    as_built: bool = False
     max_commits: int = 3
     load_test_weights: float = 0.0
     load_test_s: float = 0.25
@@ -205,10 +201,6 @@ class WallPlanner:
                 )
                 for st in self.steps
             ]
-            if self.config.as_built:
-                self.steps = [
-                    replace(st, pose=world.pose(world.body_of(st.stone))) for st in self.steps
-                ]
             height = max(
                 (
                     float(world.pose(b).apply(world.stone_of(b).vertices)[:, 2].max())
