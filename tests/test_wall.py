@@ -211,20 +211,3 @@ def test_an_upper_corner_band_starts_over_the_stone_below_unless_offset():
         "right", PlacedStone(2, "b", 0, "corner", (0.25, 0.0, 0.02), (0.21, 0.29))
     )
     assert 0.5 * (right.x_min + right.x_max) == pytest.approx(0.25)
-
-
-def test_releases_centre_across_the_wall_on_the_stones_below():
-    from drystack.targets import PlacedStone
-
-    wall = Wall()
-    near = PlacedStone(1, "a", 0, "corner", (0.1, 0.01, 0.02), (0.06, 0.14))
-    far = PlacedStone(2, "b", 0, "middle", (0.2, 0.03, 0.02), (0.16, 0.24))
-    band = wall.corner_region("left", near)
-    assert band.y_min == band.y_max == pytest.approx(0.01)  # one row, over its CoM line
-    assert wall.corner_region("left", far).y_min == pytest.approx(0.015)  # clipped
-    assert wall.corner_region("left", None).y_min == 0.0  # the first course: the axis
-    # a middle band takes the line of the stones under it only
-    gap = wall.middle_region((0.14, 0.3), "left", [near, far])
-    assert gap.x_min >= 0.14 and gap.y_min == pytest.approx(0.015)
-    old = Wall(follow_below_m=None, release_half_width_m=0.01).corner_region("left", near)
-    assert (old.y_min, old.y_max) == (-0.01, 0.01)

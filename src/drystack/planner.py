@@ -80,9 +80,7 @@ class PlannerConfig:
     keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
 
     feasible: FeasibleConfig = field(
-        default_factory=lambda: FeasibleConfig(
-            sampler="flat", flat_yaw_spread_deg=180.0, orientations_per_position=24
-        )
+        default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
     )
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
@@ -185,7 +183,7 @@ class WallPlanner:
                     # Close the gap from one end, else from the other, before giving it up.
                     first = ("left", "right")[len(self._course(course)) % 2]
                     regions = [
-                        wall.middle_region(gaps[0], s, self._course(course - 1))
+                        wall.middle_region(gaps[0], s)
                         for s in (first, "right" if first == "left" else "left")
                     ]
                     if all(

@@ -40,13 +40,6 @@ class Wall:
     ``min_gap_m``: the smallest gap in a course worth filling; ``corner_offset_m``: how far
     inward of the CoM of the outermost stone below the middle of an upper course's corner band
     lies (None: half the band, so that the band starts over that CoM).
-
-    Across the wall, releases lie within ``release_half_width_m`` of a line: above the first
-    course the CoM line of the stones below (clipped to ``follow_below_m`` of the axis), else
-    the wall's axis (y = 0); ``follow_below_m = None`` keeps every release on the axis. Over a
-    rebuilt wall's top course (seed 2 of ``results/wall.md``, 4 stones x 96 candidates per
-    corner), candidates released over the CoM line of the stone below were accepted 108 of
-    256 times, 1 cm to either side 31 and 18 of 256, 2 cm off 3 and 0 of 256.
     """
 
     length_m: float = 0.32
@@ -56,8 +49,7 @@ class Wall:
     corner_inset_m: float = 0.03
     corner_band_m: float = 0.03
     corner_offset_m: float | None = None
-    release_half_width_m: float = 0.0
-    follow_below_m: float | None = 0.015
+    release_half_width_m: float = 0.01
     overhang_m: float = 0.015
     min_gap_m: float = 0.05
     middle_margin_m: float = 0.03
@@ -104,15 +96,7 @@ class Wall:
                 lo = min(lo, below.com[0] + back - self.corner_band_m)
         else:
             raise ValueError(side)
-        y = self.release_line([below] if below is not None else [])
-        return Region(lo, lo + self.corner_band_m, y - h, y + h)
-
-    def release_line(self, below: list[PlacedStone]) -> float:
-        """The y of the line across the wall that releases centre on, over ``below``."""
-        if self.follow_below_m is None or not below:
-            return 0.0
-        y = float(np.mean([p.com[1] for p in below]))
-        return float(np.clip(y, -self.follow_below_m, self.follow_below_m))
+        return Region(lo, lo + self.corner_band_m, -h, h)
 
     def gaps(self, course_stones: list[PlacedStone]) -> list[tuple[float, float]]:
         """Free x-intervals of a course, between its stones and the wall's ends, widest first."""
@@ -126,28 +110,22 @@ class Wall:
             free.append((cursor, self.x1_m))
         return sorted((g for g in free if g[1] - g[0] >= self.min_gap_m), key=lambda g: g[0] - g[1])
 
-    def middle_region(
-        self, gap: tuple[float, float], side: str = "left", below: list[PlacedStone] = ()
-    ) -> Region:
+    def middle_region(self, gap: tuple[float, float], side: str = "left") -> Region:
         """Release positions for a stone filling ``gap``: against the stone on its ``side``, as
         a mason closes a course from its ends, so that no gap too small to fill is left between
-        stones; a gap too narrow for that is released at its middle. ``below``: the stones of
-        the course below (those under the release band set its line across the wall)."""
+        stones; a gap too narrow for that is released at its middle."""
         lo, hi = gap
+        h = self.release_half_width_m
         if hi - lo < 2 * self.corner_inset_m + self.corner_band_m + self.min_gap_m:
             mid, half = 0.5 * (lo + hi), max(0.0, 0.5 * (hi - lo) - self.middle_margin_m)
-            x0, x1 = mid - half, mid + half
-        elif side == "left":
-            x0 = lo + self.corner_inset_m
-            x1 = x0 + self.corner_band_m
+            return Region(mid - half, mid + half, -h, h)
+        if side == "left":
+            x = lo + self.corner_inset_m
         elif side == "right":
-            x0 = hi - self.corner_inset_m - self.corner_band_m
-            x1 = x0 + self.corner_band_m
+            x = hi - self.corner_inset_m - self.corner_band_m
         else:
             raise ValueError(side)
-        under = [p for p in below if p.x_range[0] <= x1 and p.x_range[1] >= x0]
-        y, h = self.release_line(under), self.release_half_width_m
-        return Region(x0, x1, y - h, y + h)
+        return Region(x, x + self.corner_band_m, -h, h)
 
     # -- what counts as in the target ---------------------------------------------------------
 
