@@ -6,12 +6,13 @@ already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
                               [--load-test W] [--support contacts|geometric] [--bed-probes N]
-                              [--plan-drift MM]
+                              [--plan-drift MM] [--max-trials N]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
 geometric support patch (the default); with ``--bed-probes N`` the planner's bed check is on
-(``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off).
+(``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off); ``--max-trials N`` the stones tried per
+placement.
 Their results are written to results/wall-load-test.*, results/wall-bed12.*, results/wall-contacts.*,
 results/wall-bed12-contacts.*, results/wall-drift0.* and so on. Each set of settings keeps its
 walls in its own folder of results/wall-runs/, named by a hash of the planner settings, the
@@ -28,7 +29,7 @@ from dataclasses import replace
 import numpy as np
 from common import RESULTS, print_table, settings_digest, write_result
 
-from drystack.argtypes import non_negative_float, non_negative_int
+from drystack.argtypes import non_negative_float, non_negative_int, positive_int
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
@@ -40,7 +41,11 @@ from drystack.verify import shake, verify
 
 
 def settings(
-    load: float, support: str | None, bed_probes: int = 0, drift_mm: float | None = None
+    load: float,
+    support: str | None,
+    bed_probes: int = 0,
+    drift_mm: float | None = None,
+    max_trials: int | None = None,
 ) -> tuple[str, PlannerConfig]:
     """The name of the result and the planner settings for these options (``drift_mm``: the
     drift check's limit, 0 off, None the default)."""
@@ -51,6 +56,9 @@ def settings(
     if drift_mm is not None:
         config = replace(config, plan_drift_m=drift_mm / 1000 if drift_mm > 0 else None)
         name += f"-drift{drift_mm:g}"
+    if max_trials is not None and max_trials != config.max_trials:
+        config = replace(config, max_trials=max_trials)
+        name += f"-trials{max_trials}"
     if support is not None and support != config.support.method:
         config = replace(config, support=SupportConfig(method=support))
         name += f"-{support}"
@@ -108,8 +116,11 @@ def main() -> None:
     ap.add_argument("--support", choices=("contacts", "geometric"), default=None)
     ap.add_argument("--bed-probes", type=non_negative_int, default=0, metavar="N")
     ap.add_argument("--plan-drift", type=non_negative_float, default=None, metavar="MM")
+    ap.add_argument("--max-trials", type=positive_int, default=None, metavar="N")
     args = ap.parse_args()
-    name, config = settings(args.load_test, args.support, args.bed_probes, args.plan_drift)
+    name, config = settings(
+        args.load_test, args.support, args.bed_probes, args.plan_drift, args.max_trials
+    )
     results = []
     for seed in range(args.first_seed, args.first_seed + args.walls):
         r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, name, config)

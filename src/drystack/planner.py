@@ -64,7 +64,9 @@ class PlannerConfig:
     also bear the next course (``bed``): a remaining stone of median mass, released
     ``bed_probes`` times as Algorithm 1's candidates over the new stone's top (within
     ``bed_probe_reach_m`` of its CoM along the wall), must come to rest on it at least once; a
-    bed no stone stays on is where the next course starves. Failed commit checks are recorded
+    bed no stone stays on is where the next course starves; off by default: with 12 probes,
+    seeds 3-4 of the default wall got 4 / 4 / 4 / 0 and 4 / 3 / 1 / 1 stones per course
+    against 5 / 4 / 4 / 0 and 5 / 3 / 1 / 0 without. Failed commit checks are recorded
     per trial under ``failed_checks`` (``stand``, ``tilt``, ``load``, ``drift``, ``bed``).
 
     ``support`` measures the support polygon of Filters 2-3: geometrically by default
