@@ -11,13 +11,13 @@ already in results/wall-runs/ are not planned again.
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
 geometric support patch (the default); with ``--bed-probes N`` the planner's bed check is on
-(``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off); ``--max-trials N`` the stones tried per
-placement.
-Their results are written to results/wall-load-test.*, results/wall-bed12.*, results/wall-contacts.*,
-results/wall-bed12-contacts.*, results/wall-drift0.* and so on. Each set of settings keeps its
-walls in its own folder of results/wall-runs/, named by a hash of the planner settings, the
-wall, the stone count and the shake, so that a changed default is never answered from walls
-planned under the old one.
+(``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off),
+``--max-trials N`` the stones tried per placement. Their results are written to
+results/wall-load-test.*, results/wall-bed12.*, results/wall-contacts.*,
+results/wall-bed12-contacts.*, results/wall-drift0.*, results/wall-trials16.* and so on. Each
+set of settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the
+planner settings, the wall, the stone count and the shake, so that a changed default is never
+answered from walls planned under the old one.
 """
 
 from __future__ import annotations

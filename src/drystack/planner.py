@@ -51,8 +51,8 @@ class PlannerConfig:
     tried. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
     fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
     3.5 / 2.8 / 3.0 / 0.2 without (``results/wall-load-test.md``, planned before f1efc94 with
-    reseeding on; ``results/wall-contacts.md``), and trying up to 50 poses instead of 3 did not mend that
-    (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
+    reseeding on; ``results/wall-contacts.md``), and trying up to 50 poses instead of 3 did not
+    mend that (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
     --max-commits 50``).
 
     A commit also fails (``drift``) if any placed stone's CoM then lies more than
@@ -60,14 +60,16 @@ class PlannerConfig:
     dynamic and creep under the stones put on them, and a structure planned on crept stones
     does not stand when rebuilt from the plan's poses (without the check, the two geometric
     walls of seeds 1-4 that failed verify had crept 4.1 and 8.6 mm while planned, those that
-    passed at most 1.8 mm; with it all four verify). With ``bed_probes`` > 0, a stone below the top course must
-    also bear the next course (``bed``): a remaining stone of median mass, released
-    ``bed_probes`` times as Algorithm 1's candidates over the new stone's top (within
-    ``bed_probe_reach_m`` of its CoM along the wall), must come to rest on it at least once; a
-    bed no stone stays on is where the next course starves; off by default: with 12 probes,
-    seeds 3-4 of the default wall got 4 / 4 / 4 / 0 and 4 / 3 / 1 / 1 stones per course
-    against 5 / 4 / 4 / 0 and 5 / 3 / 1 / 0 without. Failed commit checks are recorded
-    per trial under ``failed_checks`` (``stand``, ``tilt``, ``load``, ``drift``, ``bed``).
+    passed at most 1.8 mm; with it all four verify).
+
+    With ``bed_probes`` > 0, a stone below the top course must also bear the next course
+    (``bed``): a remaining stone of median mass, released ``bed_probes`` times as Algorithm 1's
+    candidates over the new stone's top (within ``bed_probe_reach_m`` of its CoM along the
+    wall), must come to rest on it at least once, since a bed no stone stays on is where the
+    next course starves. Off by default: with 12 probes, seeds 3-4 of the default wall got
+    4 / 4 / 4 / 0 and 4 / 3 / 1 / 1 stones per course against 5 / 4 / 4 / 0 and 5 / 3 / 1 / 0
+    without. Failed commit checks are recorded per trial under ``failed_checks`` (``stand``,
+    ``tilt``, ``load``, ``drift``, ``bed``).
 
     ``support`` measures the support polygon of Filters 2-3: geometrically by default
     (``SupportConfig(method="geometric")``, the stone's surface within 1 mm of the structure),
