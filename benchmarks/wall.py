@@ -159,10 +159,9 @@ def main() -> None:
         ]
     )
     table = print_table(
-        f"Default wall (0.32 m x 0.07 m, 4 courses, {args.stones} shale stones, support {config.support.method}"
-        + (f", load test {args.load_test:g}" if args.load_test else "")
-        + (f", bed probes {args.bed_probes}" if args.bed_probes else "")
-        + f"), shake {args.shake_mm:g} mm at {args.shake_hz:g} Hz",
+        f"Default wall (0.32 m x 0.07 m, 4 courses, {args.stones} shale stones), settings "
+        f"'{name}' (support {config.support.method}, {config.max_trials} trials per placement), "
+        f"shake {args.shake_mm:g} mm at {args.shake_hz:g} Hz",
         [
             "seed",
             "stones per course",
