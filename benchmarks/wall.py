@@ -6,15 +6,19 @@ already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
                               [--load-test W] [--support contacts|geometric] [--bed-probes N]
-                              [--plan-drift MM] [--max-trials N]
+                              [--plan-drift MM] [--max-trials N] [--level on|off]
+                              [--fresh-stand S]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
 geometric support patch (the default); with ``--bed-probes N`` the planner's bed check is on
 (``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off),
-``--max-trials N`` the stones tried per placement. Their results are written to
+``--max-trials N`` the stones tried per placement, ``--level off`` lays courses of random stones
+and poses (the paper) instead of to a line, ``--fresh-stand S`` sets the fresh-world stand
+check's seconds (0: off). Their results are written to
 results/wall-load-test.*, results/wall-bed12.*, results/wall-contacts.*,
-results/wall-bed12-contacts.*, results/wall-drift0.*, results/wall-trials16.* and so on. Each
+results/wall-bed12-contacts.*, results/wall-drift0.*, results/wall-trials16.*,
+results/wall-unlevelled.* and so on. Each
 set of settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the
 planner settings, the wall, the stone count and the shake, so that a changed default is never
 answered from walls planned under the old one.
@@ -46,6 +50,8 @@ def settings(
     bed_probes: int = 0,
     drift_mm: float | None = None,
     max_trials: int | None = None,
+    level: bool | None = None,
+    fresh_s: float | None = None,
 ) -> tuple[str, PlannerConfig]:
     """The name of the result and the planner settings for these options (``drift_mm``: the
     drift check's limit, 0 off, None the default)."""
@@ -59,6 +65,12 @@ def settings(
     if max_trials is not None and max_trials != config.max_trials:
         config = replace(config, max_trials=max_trials)
         name += f"-trials{max_trials}"
+    if fresh_s is not None and fresh_s != config.fresh_stand_s:
+        config = replace(config, fresh_stand_s=fresh_s)
+        name += f"-fresh{fresh_s:g}"
+    if level is not None and level != config.level_courses:
+        config = replace(config, level_courses=level)
+        name += "-level" if level else "-unlevelled"
     if support is not None and support != config.support.method:
         config = replace(config, support=SupportConfig(method=support))
         name += f"-{support}"
@@ -117,9 +129,17 @@ def main() -> None:
     ap.add_argument("--bed-probes", type=non_negative_int, default=0, metavar="N")
     ap.add_argument("--plan-drift", type=non_negative_float, default=None, metavar="MM")
     ap.add_argument("--max-trials", type=positive_int, default=None, metavar="N")
+    ap.add_argument("--level", choices=("on", "off"), default=None)
+    ap.add_argument("--fresh-stand", type=non_negative_float, default=None, metavar="S")
     args = ap.parse_args()
     name, config = settings(
-        args.load_test, args.support, args.bed_probes, args.plan_drift, args.max_trials
+        args.load_test,
+        args.support,
+        args.bed_probes,
+        args.plan_drift,
+        args.max_trials,
+        None if args.level is None else args.level == "on",
+        args.fresh_stand,
     )
     results = []
     for seed in range(args.first_seed, args.first_seed + args.walls):

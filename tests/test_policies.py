@@ -106,3 +106,10 @@ def test_the_relaxed_filter_falls_back_to_the_last_non_empty_set():
     assert WallFilter(relax=True).choose(full, PlacementContext("middle"), RNG).index == 1
     outward = [cand(inward=False)]
     assert WallFilter(relax=True).choose(outward, PlacementContext("middle"), RNG).index is None
+
+
+def test_with_a_course_line_the_filter_takes_the_top_nearest_it():
+    # all three pass Filters 1-5 (equal features); tops are z + 0.02
+    cs = [cand(z=0.03), cand(z=0.02), cand(z=0.025)]
+    assert WallFilter().choose(cs, PlacementContext("corner", course_line_m=0.045), RNG).index == 2
+    assert WallFilter().choose(cs, PlacementContext("corner", course_line_m=0.0), RNG).index == 1

@@ -114,6 +114,31 @@ def test_a_commit_fails_on_drift_when_a_stone_lies_off_its_planned_pose(shale_st
     assert one_course.metrics["max_settling_m"] <= CONFIG.plan_drift_m
 
 
+def test_a_commit_fails_when_the_wall_does_not_stand_in_a_fresh_world(shale_stones, monkeypatch):
+    from dataclasses import replace
+
+    import drystack.planner as planner
+
+    calls = []
+
+    def falls(self, bodies):
+        calls.append(sorted(bodies))
+        return False
+
+    monkeypatch.setattr(planner.WallPlanner, "_stands_fresh", falls)
+    config = replace(CONFIG, max_trials=1, max_commits=2)
+    plan = plan_wall(shale_stones, WALL, config=config, seed=4)
+    trials = [t for r in plan.metrics["placements"] for t in r["trials"]]
+    assert not plan.steps and sum(t["unstable"] for t in trials) == len(calls) > 0
+    assert all(set(t["failed_checks"]) <= {"fresh"} for t in trials)
+    # nothing was kept: each check saw only the stone being placed
+    assert all(len(b) == 1 for b in calls)
+    # with the check off it is never called
+    calls.clear()
+    plan_wall(shale_stones, WALL, config=replace(config, fresh_stand_s=0.0), seed=4)
+    assert not calls
+
+
 def test_a_failed_bed_check_restores_the_wall_and_its_probes_agree_with_workers(
     shale_stones, monkeypatch
 ):
@@ -211,3 +236,21 @@ def test_an_upper_corner_band_starts_over_the_stone_below_unless_offset():
         "right", PlacedStone(2, "b", 0, "corner", (0.25, 0.0, 0.02), (0.21, 0.29))
     )
     assert 0.5 * (right.x_min + right.x_max) == pytest.approx(0.25)
+
+
+def test_a_levelled_course_tries_the_best_fitting_stones_first(shale_stones, one_course):
+    from drystack.planner import fit_bin
+
+    by_id = {s.id: s for s in shale_stones}
+    # every placement tries max_trials stones when the policy refuses them all
+    refused = plan_wall(shale_stones, WALL, _RefuseAll(), CONFIG, seed=4).metrics["placements"]
+    assert refused and all(len(p["trials"]) == CONFIG.max_trials for p in refused)
+    for p in refused + one_course.metrics["placements"]:
+        bins = [fit_bin(by_id[t["stone"]], p["need_m"], CONFIG.fit_bin_m) for t in p["trials"]]
+        assert bins == sorted(bins)
+    # the first corner aims at the median thickness above the ground, the second at its top
+    first, second = one_course.metrics["placements"][:2]
+    assert first["line_m"] == pytest.approx(np.median([min(s.extents_m) for s in shale_stones]))
+    corner = one_course.steps[0]
+    top = corner.pose.apply(np.vstack(by_id[corner.stone].parts))[:, 2].max()
+    assert second["line_m"] == pytest.approx(top, abs=CONFIG.plan_drift_m)

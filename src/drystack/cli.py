@@ -321,6 +321,8 @@ def cmd_wall(args) -> int:
         tilt_test_deg=args.tilt_test,
         plan_drift_m=args.plan_drift / 1000 if args.plan_drift > 0 else None,
         bed_probes=args.bed_probes,
+        level_courses=args.level == "on",
+        fresh_stand_s=args.fresh_stand,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
     )
@@ -580,12 +582,29 @@ def build_parser() -> argparse.ArgumentParser:
         f"(placed stones creep under new ones; default {drift_mm:g}; 0: off)",
     )
     wall.add_argument(
+        "--fresh-stand",
+        type=non_negative_float,
+        default=planner.fresh_stand_s,
+        metavar="S",
+        help="commit check: the wall must also stand S seconds in a world rebuilt from the "
+        "stones' state, as the next placement's candidates see it "
+        f"(default {planner.fresh_stand_s:g}; 0: off)",
+    )
+    wall.add_argument(
         "--bed-probes",
         type=non_negative_int,
         default=planner.bed_probes,
         metavar="N",
         help="commit check below the top course: a remaining stone released N times over the "
         f"new stone's top must come to rest on it at least once (default {planner.bed_probes}: off)",
+    )
+    wall.add_argument(
+        "--level",
+        choices=("on", "off"),
+        default="on" if planner.level_courses else "off",
+        help="lay each course to a line: try the stones whose thickness fills the bed up to the "
+        "course's corner tops first, and take the pose whose top is nearest it (off: random "
+        f"stones and poses, the paper; default {'on' if planner.level_courses else 'off'})",
     )
     wall.add_argument(
         "--max-commits",

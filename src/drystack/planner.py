@@ -55,6 +55,14 @@ class PlannerConfig:
     mend that (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
     --max-commits 50``).
 
+    The structure must also stand ``fresh_stand_s`` in a fresh copy of the world
+    (``fresh``; 0: no such check): each placement's candidates run in a world rebuilt from the
+    stones' state (:meth:`~drystack.physics.World.refresh`), which drops the engine's contact
+    warm start, and a stone balanced only with it topples there in every candidate of the next
+    placement (seed 3 of the default wall: a second-course corner that stood 4 s in the
+    planning world fell 10 cm within 2 s once rebuilt, and every candidate of the next
+    placement was rejected as disturbing it).
+
     A commit also fails (``drift``) if any placed stone's CoM then lies more than
     ``plan_drift_m`` from where the plan puts it (None: no such check): placed stones stay
     dynamic and creep under the stones put on them, and a structure planned on crept stones
@@ -69,15 +77,34 @@ class PlannerConfig:
     next course starves. Off by default: with 12 probes, seeds 3-4 of the default wall got
     4 / 4 / 4 / 0 and 4 / 3 / 1 / 1 stones per course against 5 / 4 / 4 / 0 and 5 / 3 / 1 / 0
     without. Failed commit checks are recorded per trial under ``failed_checks`` (``stand``,
-    ``tilt``, ``load``, ``drift``, ``bed``).
+    ``tilt``, ``load``, ``fresh``, ``drift``, ``bed``).
 
     ``support`` measures the support polygon of Filters 2-3: geometrically by default
     (``SupportConfig(method="geometric")``, the stone's surface within 1 mm of the structure),
     or from the engine's contact points (``method="contacts"``, the paper). Over seeds 1-4 of
-    the default wall, with the drift check, the geometric patch built 4.5 / 3.2 / 3.0 / 0.5
-    stones per course and all 4 walls verify (``results/wall.md``); contact points built
-    3.5 / 2.8 / 3.0 / 0.2, also all verifying (``results/wall-contacts.md``). Without the drift
-    check 2 of the 4 geometric walls failed verify.
+    the default wall, with the drift check and unlevelled courses, the geometric patch built
+    4.5 / 3.2 / 3.0 / 0.5 stones per course and all 4 walls verify
+    (``results/wall-unlevelled.md``); contact points built 3.5 / 2.8 / 3.0 / 0.2, also all
+    verifying (``results/wall-contacts.md``). Without the drift check 2 of the 4 geometric
+    walls failed verify.
+
+    With ``level_courses`` (beyond the paper; a mason lays a course to a line), each course has
+    a line: the mean top of its corner stones placed so far (for its first corner, the bed
+    under it plus the median thickness of the remaining stones). A placement still draws its
+    ``max_trials`` stones at random (line 3 of Algorithm 3) but tries them in order of how
+    nearly their thickness (smallest extent) fills the bed under the placement's region (the
+    highest point of the courses below within ``bed_margin_m`` of it along the wall) up to that
+    line, a middle stone aiming ``fit_bin_m`` below it (Filter 4 wants middles lower than the
+    corners), in bins of ``fit_bin_m`` (random order within a bin); and the policy is told the
+    line (:attr:`~drystack.policies.PlacementContext.course_line_m`), so that the wall filter
+    takes the pose of X_F5 whose top is nearest it rather than one at random. Over seeds 1-4 of
+    the default wall (``results/wall.md``) levelled courses built 4.2 / 3.8 / 2.8 / 1.5 stones
+    per course, 3 of 4 walls verifying, against 4.5 / 3.2 / 3.0 / 0.5 and 4 of 4 with random
+    stones and poses (``level_courses=False``, ``results/wall-unlevelled.md``), whose walls
+    are columns of stones more than courses. Ordering all the remaining stones by fit
+    instead of the drawn ones (seeds 1 and 3, without the fresh check) tried the same few
+    stones first in every placement, stones that failed Filters 3-4 every time, and built
+    4 / 2 / 1 / 0 and 2 / 3 / 3 / 1 stones per course.
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
@@ -96,6 +123,7 @@ class PlannerConfig:
     tilt_test_deg: float = 3.0
     tilt_test_s: float = 0.5
     commit_tolerance_m: float = 0.003
+    fresh_stand_s: float = 2.0
     plan_drift_m: float | None = 0.003
     bed_probes: int = 0
     bed_probe_reach_m: float = 0.015
@@ -105,6 +133,9 @@ class PlannerConfig:
     load_test_offset: float = 0.35
     max_candidates_per_placement: int | None = None
     max_seconds_per_placement: float | None = None
+    level_courses: bool = True
+    fit_bin_m: float = 0.002
+    bed_margin_m: float = 0.02
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -120,6 +151,8 @@ class PlacementRecord:
     trials: list[dict] = field(default_factory=list)
     step: Step | None = None
     budget_exhausted: bool = False
+    line_m: float | None = None
+    need_m: float | None = None
 
 
 class WallPlanner:
@@ -237,6 +270,8 @@ class WallPlanner:
                     "placed": r.step.stone if r.step else None,
                     "trials": r.trials,
                     "budget_exhausted": r.budget_exhausted,
+                    "line_m": r.line_m,
+                    "need_m": r.need_m,
                 }
                 for r in self.records
             ],
@@ -265,6 +300,35 @@ class WallPlanner:
         if self.progress is not None:
             self.progress(len(self.steps), max(total, len(self.steps)), what)
 
+    def _hull(self, body: int) -> np.ndarray:
+        return self.world.pose(body).apply(np.vstack(self.world.stone_of(body).parts))
+
+    def _bed_height(self, course: int, region: Region) -> float:
+        """The highest point (m; 0 on the ground) of the courses below ``course`` within
+        ``bed_margin_m`` of ``region`` along the wall: where a stone released there comes to
+        rest."""
+        m, z = self.config.bed_margin_m, 0.0
+        for b, p in self.placed.items():
+            if p.course < course:
+                v = self._hull(b)
+                near = (v[:, 0] >= region.x_min - m) & (v[:, 0] <= region.x_max + m)
+                if near.any():
+                    z = max(z, float(v[near, 2].max()))
+        return z
+
+    def _course_line(self, course: int, region: Region) -> float:
+        """The top (m) that ``course`` is levelled to: the mean top of its corner stones placed
+        so far; before any, the bed under ``region`` plus the remaining stones' median thickness."""
+        tops = [
+            float(self._hull(b)[:, 2].max())
+            for b, p in self.placed.items()
+            if p.course == course and p.role == "corner"
+        ]
+        if tops:
+            return float(np.mean(tops))
+        thickness = np.median([min(s.extents_m) for s in self.remaining])
+        return self._bed_height(course, region) + float(thickness)
+
     def _course(self, course: int) -> list[PlacedStone]:
         return [p for p in self.placed.values() if p.course == course]
 
@@ -284,15 +348,24 @@ class WallPlanner:
     def _place(self, course: int, role: str, region: Region) -> Step | None:
         record = PlacementRecord(course, role)
         self.records.append(record)
+        line = self._course_line(course, region) if self.config.level_courses else None
         context = PlacementContext(
             role=role,
             course=course,
             corner_heights_m=tuple(p.com[2] for p in self._course(course) if p.role == "corner"),
+            course_line_m=line,
         )
         # Line 3 of Algorithm 3: a random stone; each stone is tried at most once per placement.
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
+        order = order[: self.config.max_trials]
+        if line is not None:
+            bin_m = self.config.fit_bin_m
+            need = line - self._bed_height(course, region) - (bin_m if role == "middle" else 0.0)
+            # stable: stones that fit equally well stay in random order
+            order.sort(key=lambda s: fit_bin(s, need, bin_m))
+            record.line_m, record.need_m = line, need
         spent, t0 = 0, time.perf_counter()
-        for trial, stone in enumerate(order[: self.config.max_trials], start=1):
+        for trial, stone in enumerate(order, start=1):
             if self._over_budget(spent, time.perf_counter() - t0):
                 record.budget_exhausted = True
                 break
@@ -359,7 +432,7 @@ class WallPlanner:
     def _commit(self, stone: Stone, chosen: Candidate, course: int) -> str | None:
         """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
         returns None if kept, else the check it failed (``stand``, ``tilt``, ``load``,
-        ``drift`` or ``bed``).
+        ``fresh``, ``drift`` or ``bed``).
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -367,7 +440,8 @@ class WallPlanner:
         each), none moves more than that either. The tilt test probes how marginal a balance is
         (a pose that stands only exactly as simulated falls when rebuilt a millimetre off); the
         structure is restored to its state before the test, so the test leaves no trace in the
-        plan. No placed stone's CoM (the new one's included) may then lie more than
+        plan. It must also stand in a fresh copy of the world (:meth:`_stands_fresh`). No
+        placed stone's CoM (the new one's included) may then lie more than
         ``plan_drift_m`` from its pose in the plan, and with ``bed_probes`` a stone below the
         top course must bear a probe stone (:func:`bears`, in a copy of the world). If
         unsound, the structure is restored as it was before the placement.
@@ -419,6 +493,8 @@ class WallPlanner:
                     cfg.commit_tolerance_m,
                 )
                 failure = None if carried else "load"
+            if failure is None and cfg.fresh_stand_s > 0:
+                failure = None if self._stands_fresh(bodies) else "fresh"
             if failure is None and cfg.plan_drift_m is not None:
                 planned = {world.body_of(st.stone): st.pose for st in self.steps}
                 planned[body] = chosen.pose.pose
@@ -433,6 +509,12 @@ class WallPlanner:
         finally:
             world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
             world.remove_state(before)
+
+    def _stands_fresh(self, bodies: list[int]) -> bool:
+        """Whether ``bodies`` hold still for ``fresh_stand_s`` in a copy of the world built
+        from the stones' state alone, as the next placement's candidates will see it."""
+        cfg = self.config
+        return self.world.stands_rebuilt(bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m)
 
     def _bears_next_course(self, stone: Stone, body: int) -> bool:
         """Whether a remaining stone of median mass, released ``bed_probes`` times over the top
@@ -522,6 +604,12 @@ class WallPlanner:
         """Placed stones are dynamic and settle a little under new ones: keep their records current."""
         for b, p in list(self.placed.items()):
             self.placed[b] = self._placed_stone(b, p.stone_id, p.course, p.role)
+
+
+def fit_bin(stone: Stone, need_m: float, bin_m: float) -> int:
+    """How far ``stone``'s thickness (its smallest extent) is from ``need_m``, in bins of
+    ``bin_m``: the order in which a levelled course tries its stones."""
+    return round(abs(min(stone.extents_m) - need_m) / bin_m)
 
 
 def bears(

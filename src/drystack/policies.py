@@ -5,7 +5,8 @@ The wall filter is Section 3.2.2's, in its order: Filter 1 keeps inward-sloping 
 keeps |n . v| >= the mean over X_F1; Filter 3 keeps support areas >= the mean over all stable
 poses X_F; Filter 4, for a non-corner stone, keeps CoMs lower than the mean CoM height of the
 course's corner stones; Filter 5 keeps interlocking >= the mean over X_F4. A pose is then drawn
-at random from X_F5. The size of every set is recorded.
+at random from X_F5 (or, when the planner levels courses, the one whose top is nearest the
+course's line). The size of every set is recorded.
 
 For towers (Section 4.2.1), :class:`TowerFilter` is the paper's tower filter and
 :class:`CostPolicy` the baselines of Furrer et al.: a single term of their cost (Eq. 3) or the
@@ -36,11 +37,14 @@ class Candidate:
 @dataclass(frozen=True)
 class PlacementContext:
     """What a policy may know about the placement: role (``corner``/``middle``/``tower``),
-    course, and the CoM heights (m) of the course's corner stones placed so far."""
+    course, the CoM heights (m) of the course's corner stones placed so far, and the height
+    (m) the course's tops are levelled to (None: no line; see
+    :attr:`~drystack.planner.PlannerConfig.level_courses`)."""
 
     role: str
     course: int = 0
     corner_heights_m: tuple[float, ...] = ()
+    course_line_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -128,6 +132,10 @@ class WallFilter(Policy):
                 sizes["relaxed"] = dropped
         if len(idx) == 0:
             return Decision(None, sizes)
+        if context.course_line_m is not None:
+            # beyond the paper: the pose whose top is nearest the course's line
+            tops = np.array([f[i].top_height_m for i in idx])
+            return Decision(int(idx[np.argmin(np.abs(tops - context.course_line_m))]), sizes)
         return Decision(int(idx[rng.integers(len(idx))]), sizes)
 
 

@@ -87,6 +87,7 @@ class TowerConfig:
     max_trials: int = 5
     commit_seconds: float = 2.0
     commit_tolerance_m: float = 0.003
+    fresh_stand_s: float = 0.0
     max_commits: int = 3
     local_search: LocalSearchConfig = field(default_factory=LocalSearchConfig)
     support: SupportConfig = field(default_factory=SupportConfig)
@@ -160,8 +161,10 @@ def commit(
     world: World, stone: Stone, chosen: FeasiblePose, placed: list[int], config: TowerConfig
 ) -> bool:
     """Place ``stone`` at ``chosen`` (an exact replay of its drop), let the whole structure
-    stand ``commit_seconds`` and keep it if no stone moved more than ``commit_tolerance_m``;
-    else restore the structure and report False (the wall planner's commit check)."""
+    stand ``commit_seconds`` and keep it if no stone moved more than ``commit_tolerance_m``
+    (with ``fresh_stand_s`` > 0, also not while it stands that long in a world rebuilt from the
+    stones' state, :meth:`~drystack.physics.World.stands_rebuilt`); else restore the structure
+    and report False (the wall planner's commit check)."""
     before = world.save_state()
     try:
         out = place(world, stone, chosen, config.feasible)
@@ -170,7 +173,10 @@ def commit(
         body = world.body(stone)
         poses = {b: world.pose(b) for b in [*placed, body]}
         world.step(int(round(config.commit_seconds / config.physics.timestep_s)))
-        if world.held_still(poses, config.commit_tolerance_m):
+        if world.held_still(poses, config.commit_tolerance_m) and (
+            config.fresh_stand_s <= 0
+            or world.stands_rebuilt(list(poses), config.fresh_stand_s, config.commit_tolerance_m)
+        ):
             return True
         world.restore_state(before)
         world.set_static(body, True)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 from pathlib import Path
 
-from drystack.argtypes import positive_float, positive_int
+from drystack.argtypes import non_negative_float, positive_float, positive_int
 
 # drystack.cli imports this module while it builds its parser, so everything of drystack's
 # (cli included) is imported inside the command functions; only the light argtypes is not.
@@ -48,6 +48,7 @@ def _tower_setup(args):
         ),
         max_trials=args.max_trials,
         support=SupportConfig(method=args.support),
+        fresh_stand_s=args.fresh_stand,
     )
     return tower, config
 
@@ -297,6 +298,7 @@ def _command(args) -> str:
         f"--max-trials {args.max_trials}",
         f"--dynamics {args.dynamics}",
         f"--support {args.support}",
+        f"--fresh-stand {args.fresh_stand:g}",
         f"--tune-towers {args.tune_towers}",
         f"--tune-calls {args.tune_calls}",
         f"--workers {args.workers}",
@@ -350,6 +352,14 @@ def _tower_options(p: argparse.ArgumentParser) -> None:
         default=SupportConfig().method,
         help="support polygon from the engine's contact points (the paper) or from geometry: "
         f"the stone's surface within 1 mm of the structure (default {SupportConfig().method})",
+    )
+    p.add_argument(
+        "--fresh-stand",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="commit check: the tower must also stand S seconds in a world rebuilt from the "
+        "stones' state, as the next stone's candidates see it (default 0: off)",
     )
     p.add_argument(
         "--weights",
