@@ -134,3 +134,17 @@ def test_stone_pose_is_the_centre_of_mass_frame():
             translation_distance(p, Pose((0.1, 0.2, 0.3), q)) < 1e-9
             and rotation_angle(p, Pose((0, 0, 0), q)) < 1e-6
         )
+
+
+def test_a_resting_box_stands_rebuilt_and_a_falling_one_does_not():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    other = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "other")
+    with World() as w:
+        b = w.add_stone(box, Pose((0, 0, 0.03)))
+        _settle(w)
+        before = w.snapshot()
+        assert w.stands_rebuilt([b], 1.0, 0.001)
+        assert w.snapshot() == before  # this world is left as it is
+        high = w.add_stone(other, Pose((0.2, 0, 0.2)))  # in the air: it falls in the copy
+        assert not w.stands_rebuilt([b, high], 0.5, 0.001)
+        assert w.stands_rebuilt([b], 0.5, 0.001)

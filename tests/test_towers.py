@@ -74,6 +74,25 @@ def test_each_stone_stands_on_the_previous_one(short_tower):
     assert verified_height(plan, seconds=2.0) == 2
 
 
+def test_with_the_fresh_check_a_commit_needs_the_tower_to_stand_rebuilt(shale_stones, monkeypatch):
+    from dataclasses import replace
+
+    from drystack.physics import World
+
+    calls = []
+
+    def falls(self, bodies, seconds, tolerance_m):
+        calls.append((len(bodies), seconds))
+        return False
+
+    monkeypatch.setattr(World, "stands_rebuilt", falls)
+    plan_tower(shale_stones, TOWER, tower_policy("proposed"), CONFIG, seed=2)
+    assert not calls  # off by default
+    config = replace(CONFIG, fresh_stand_s=1.5)
+    plan = plan_tower(shale_stones, TOWER, tower_policy("proposed"), config, seed=2)
+    assert not plan.steps and calls and all(c == (1, 1.5) for c in calls)
+
+
 def test_the_same_seed_gives_the_same_tower(short_tower, shale_stones):
     again = plan_tower(shale_stones, TOWER, tower_policy("proposed"), CONFIG, seed=2)
     assert [(s.stone, s.pose) for s in again.steps] == [
