@@ -97,9 +97,9 @@ class PlannerConfig:
     line, a middle stone aiming ``fit_bin_m`` below it (Filter 4 wants middles lower than the
     corners), in bins of ``fit_bin_m`` (random order within a bin); and the policy is told the
     line (:attr:`~drystack.policies.PlacementContext.course_line_m`), so that the wall filter
-    takes the pose of X_F5 whose top is nearest it rather than one at random. Over seeds 1-4 of
-    the default wall (``results/wall.md``) levelled courses built 4.2 / 3.8 / 2.8 / 1.5 stones
-    per course, 3 of 4 walls verifying, against 4.5 / 3.2 / 3.0 / 0.5 and 4 of 4 with random
+    takes the pose of X_F5 whose top is nearest it rather than one at random. Over seeds 1-5 of
+    the default wall (``results/wall.md``) levelled courses built 4.2 / 3.6 / 2.6 / 1.2 stones
+    per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4 and 5 of 5 with random
     stones and poses (``level_courses=False``, ``results/wall-unlevelled.md``), whose walls
     are columns of stones more than courses. Ordering all the remaining stones by fit
     instead of the drawn ones (seeds 1 and 3, without the fresh check) tried the same few
