@@ -117,15 +117,15 @@ def test_a_commit_fails_on_drift_when_a_stone_lies_off_its_planned_pose(shale_st
 def test_a_commit_fails_when_the_wall_does_not_stand_in_a_fresh_world(shale_stones, monkeypatch):
     from dataclasses import replace
 
-    import drystack.planner as planner
+    from drystack.physics import World
 
     calls = []
 
-    def falls(self, bodies):
+    def falls(self, bodies, seconds, tolerance_m):
         calls.append(sorted(bodies))
         return False
 
-    monkeypatch.setattr(planner.WallPlanner, "_stands_fresh", falls)
+    monkeypatch.setattr(World, "stands_rebuilt", falls)
     config = replace(CONFIG, max_trials=1, max_commits=2)
     plan = plan_wall(shale_stones, WALL, config=config, seed=4)
     trials = [t for r in plan.metrics["placements"] for t in r["trials"]]
@@ -238,7 +238,7 @@ def test_an_upper_corner_band_starts_over_the_stone_below_unless_offset():
     assert 0.5 * (right.x_min + right.x_max) == pytest.approx(0.25)
 
 
-def test_a_levelled_course_tries_the_best_fitting_stones_first(shale_stones, one_course):
+def test_a_levelled_course_tries_its_drawn_stones_best_fitting_first(shale_stones, one_course):
     from drystack.planner import fit_bin
 
     by_id = {s.id: s for s in shale_stones}

@@ -440,7 +440,8 @@ class WallPlanner:
         each), none moves more than that either. The tilt test probes how marginal a balance is
         (a pose that stands only exactly as simulated falls when rebuilt a millimetre off); the
         structure is restored to its state before the test, so the test leaves no trace in the
-        plan. It must also stand in a fresh copy of the world (:meth:`_stands_fresh`). No
+        plan. It must also stand ``fresh_stand_s`` in a fresh copy of the world
+        (:meth:`~drystack.physics.World.stands_rebuilt`). No
         placed stone's CoM (the new one's included) may then lie more than
         ``plan_drift_m`` from its pose in the plan, and with ``bed_probes`` a stone below the
         top course must bear a probe stone (:func:`bears`, in a copy of the world). If
@@ -494,7 +495,9 @@ class WallPlanner:
                 )
                 failure = None if carried else "load"
             if failure is None and cfg.fresh_stand_s > 0:
-                failure = None if self._stands_fresh(bodies) else "fresh"
+                # as the next placement's candidates will see it (World.refresh)
+                fresh = world.stands_rebuilt(bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m)
+                failure = None if fresh else "fresh"
             if failure is None and cfg.plan_drift_m is not None:
                 planned = {world.body_of(st.stone): st.pose for st in self.steps}
                 planned[body] = chosen.pose.pose
@@ -509,12 +512,6 @@ class WallPlanner:
         finally:
             world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
             world.remove_state(before)
-
-    def _stands_fresh(self, bodies: list[int]) -> bool:
-        """Whether ``bodies`` hold still for ``fresh_stand_s`` in a copy of the world built
-        from the stones' state alone, as the next placement's candidates will see it."""
-        cfg = self.config
-        return self.world.stands_rebuilt(bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m)
 
     def _bears_next_course(self, stone: Stone, body: int) -> bool:
         """Whether a remaining stone of median mass, released ``bed_probes`` times over the top
