@@ -15,13 +15,12 @@ geometric support patch (the default); with ``--bed-probes N`` the planner's bed
 (``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off),
 ``--max-trials N`` the stones tried per placement, ``--level off`` lays courses of random stones
 and poses (the paper) instead of to a line, ``--fresh-stand S`` sets the fresh-world stand
-check's seconds (0: off). Their results are written to
-results/wall-load-test.*, results/wall-bed12.*, results/wall-contacts.*,
-results/wall-bed12-contacts.*, results/wall-drift0.*, results/wall-trials16.*,
-results/wall-unlevelled.* and so on. Each
-set of settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the
-planner settings, the wall, the stone count and the shake, so that a changed default is never
-answered from walls planned under the old one.
+check's seconds (0: off). Their results are written to results/wall-load-test.*,
+results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
+results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
+settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the planner
+settings, the wall, the stone count and the shake, so that a changed default is never answered
+from walls planned under the old one.
 """
 
 from __future__ import annotations

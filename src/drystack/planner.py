@@ -301,6 +301,7 @@ class WallPlanner:
             self.progress(len(self.steps), max(total, len(self.steps)), what)
 
     def _hull(self, body: int) -> np.ndarray:
+        """The vertices (n, 3) of ``body``'s collision parts where it lies now, m."""
         return self.world.pose(body).apply(np.vstack(self.world.stone_of(body).parts))
 
     def _bed_height(self, course: int, region: Region) -> float:
@@ -586,14 +587,13 @@ class WallPlanner:
         return out
 
     def _placed_stone(self, body: int, stone_id: str, course: int, role: str) -> PlacedStone:
-        pose = self.world.pose(body)
-        hull = pose.apply(np.vstack(self.world.stone_of(body).parts))
+        hull = self._hull(body)
         return PlacedStone(
             body,
             stone_id,
             course,
             role,
-            tuple(pose.position),
+            tuple(self.world.pose(body).position),
             (float(hull[:, 0].min()), float(hull[:, 0].max())),
         )
 
