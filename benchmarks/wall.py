@@ -7,7 +7,8 @@ already in results/wall-runs/ are not planned again.
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
                               [--load-test W] [--support contacts|geometric] [--bed-probes N]
                               [--plan-drift MM] [--max-trials N] [--level on|off]
-                              [--fresh-stand S]
+                              [--fresh-stand S] [--joints tight|loose] [--inward through|side]
+                              [--centre-on-bed on|off]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
@@ -15,12 +16,20 @@ geometric support patch (the default); with ``--bed-probes N`` the planner's bed
 (``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off),
 ``--max-trials N`` the stones tried per placement, ``--level off`` lays courses of random stones
 and poses (the paper) instead of to a line, ``--fresh-stand S`` sets the fresh-world stand
-check's seconds (0: off). Their results are written to results/wall-load-test.*,
+check's seconds (0: off), ``--joints loose`` releases stones by their CoM over a band (the
+paper) instead of laying them tight (``Wall.joint_m``), ``--inward through`` reads Filter 1's
+inward slope for through-stones as level across the wall, instead of by the side of the
+mid-plane a stone's CoM lies on (``Wall.through_fraction``), ``--centre-on-bed on`` releases the stones of upper courses
+over the middle of the bed below rather than the wall's axis (``PlannerConfig.centre_on_bed``).
+Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
 settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the planner
 settings, the wall, the stone count and the shake, so that a changed default is never answered
-from walls planned under the old one.
+from walls planned under the old one. The stones are planned as the plan file has them
+(:func:`~drystack.plan.stage_stones`, as ``drystack wall`` does), so that seed 3 of the default
+settings is ``make demo``'s wall; walls planned before that (their folders' hashes lack
+``staged``) were planned with the stones as generated.
 """
 
 from __future__ import annotations
@@ -34,7 +43,7 @@ from common import RESULTS, print_table, settings_digest, write_result
 
 from drystack.argtypes import non_negative_float, non_negative_int, positive_int
 from drystack.fileio import atomic_write_json
-from drystack.plan import load_plan, save_plan
+from drystack.plan import load_plan, save_plan, stage_stones
 from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
@@ -51,11 +60,24 @@ def settings(
     max_trials: int | None = None,
     level: bool | None = None,
     fresh_s: float | None = None,
-) -> tuple[str, PlannerConfig]:
-    """The name of the result and the planner settings for these options (``drift_mm``: the
-    drift check's limit, 0 off, None the default)."""
+    tight: bool | None = None,
+    through: bool | None = None,
+    centre_on_bed: bool | None = None,
+) -> tuple[str, PlannerConfig, Wall]:
+    """The name of the result, the planner settings and the wall for these options
+    (``drift_mm``: the drift check's limit, 0 off, None the default)."""
     config = PlannerConfig(load_test_weights=load, bed_probes=bed_probes)
     name = "wall-load-test" if load else "wall"
+    wall = Wall()
+    if tight is not None and tight != (wall.joint_m is not None):
+        wall = replace(wall, joint_m=Wall.joint_m if tight else None)
+        name += "-tight" if tight else "-loose"
+    if through is not None and through != (wall.through_fraction is not None):
+        wall = replace(wall, through_fraction=Wall.through_fraction if through else None)
+        name += "-through" if through else "-side"
+    if centre_on_bed is not None and centre_on_bed != config.centre_on_bed:
+        config = replace(config, centre_on_bed=centre_on_bed)
+        name += "-bedcentred" if centre_on_bed else "-axis"
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -73,18 +95,25 @@ def settings(
     if support is not None and support != config.support.method:
         config = replace(config, support=SupportConfig(method=support))
         name += f"-{support}"
-    return name, config
+    return name, config, wall
 
 
 def run_one(
-    seed: int, n_stones: int, shake_mm: float, shake_hz: float, name: str, config: PlannerConfig
+    seed: int,
+    n_stones: int,
+    shake_mm: float,
+    shake_hz: float,
+    name: str,
+    config: PlannerConfig,
+    wall: Wall,
 ) -> dict:
     digest = settings_digest(
         {
             "planner": config.to_json(),
-            "wall": Wall().to_json(),
+            "wall": wall.to_json(),
             "stones": n_stones,
             "shake": [shake_mm, shake_hz],
+            "staged": True,
         }
     )
     folder = RESULTS / "wall-runs" / f"{name}-{digest}" / f"seed-{seed}"
@@ -94,7 +123,9 @@ def run_one(
     stones = [
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
-    plan = plan_wall(stones, Wall(), config=config, seed=seed)
+    # planned with the stones as the plan file has them, as `drystack wall` does: seed 3 is the demo
+    stones = stage_stones(stones, folder)
+    plan = plan_wall(stones, wall, config=config, seed=seed)
     plan = load_plan(save_plan(plan, folder / "plan.json"))  # verify what the file says
     ver = verify(plan, seconds=5.0, tolerance_m=0.01)
     sh = shake(plan, amplitude_m=shake_mm / 1000, frequency_hz=shake_hz, seconds=5.0)
@@ -130,8 +161,11 @@ def main() -> None:
     ap.add_argument("--max-trials", type=positive_int, default=None, metavar="N")
     ap.add_argument("--level", choices=("on", "off"), default=None)
     ap.add_argument("--fresh-stand", type=non_negative_float, default=None, metavar="S")
+    ap.add_argument("--joints", choices=("tight", "loose"), default=None)
+    ap.add_argument("--inward", choices=("through", "side"), default=None)
+    ap.add_argument("--centre-on-bed", choices=("on", "off"), default=None)
     args = ap.parse_args()
-    name, config = settings(
+    name, config, wall = settings(
         args.load_test,
         args.support,
         args.bed_probes,
@@ -139,10 +173,13 @@ def main() -> None:
         args.max_trials,
         None if args.level is None else args.level == "on",
         args.fresh_stand,
+        None if args.joints is None else args.joints == "tight",
+        None if args.inward is None else args.inward == "through",
+        None if args.centre_on_bed is None else args.centre_on_bed == "on",
     )
     results = []
     for seed in range(args.first_seed, args.first_seed + args.walls):
-        r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, name, config)
+        r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, name, config, wall)
         print(
             f"seed {seed}: courses {r['stones_per_course']}, verify {'pass' if r['verify_passed'] else 'FAIL'}, {r['planning_seconds']:.0f} s",
             flush=True,

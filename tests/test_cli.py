@@ -71,7 +71,7 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     out = tmp_path / "wall"
     args = ["wall", "--generate", "shale:6", "--seed", "2", "--length", "0.2", "--courses", "1"]
     checks = ["--tilt-test", "2", "--max-commits", "4", "--corner-offset", "0.01"]
-    checks += ["--plan-drift", "4", "--bed-probes", "6"]
+    checks += ["--plan-drift", "4", "--bed-probes", "6", "--joint", "3"]
     assert (
         main([*args, *checks, "--orientations", "2", "--max-trials", "2", "--out", str(out)]) == 0
     )
@@ -81,7 +81,7 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     planner = written["parameters"]["planner"]
     assert planner["tilt_test_deg"] == 2 and planner["max_commits"] == 4
     assert planner["plan_drift_m"] == 0.004 and planner["bed_probes"] == 6
-    assert written["target"]["corner_offset_m"] == 0.01
+    assert written["target"]["corner_offset_m"] == 0.01 and written["target"]["joint_m"] == 0.003
     assert planner["support"]["method"] == "geometric"  # the default (the paper's: contacts)
     assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "wall.glb").read_bytes()[:4] == b"glTF"
@@ -126,6 +126,7 @@ def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, 
     ]
     assert main([*args, "--out", str(out)]) == 2
     assert "--scale 0.001" in capsys.readouterr().err
-    assert main([*args, "--scale", "0.001", "--out", str(out)]) == 0
+    assert main([*args, "--scale", "0.001", "--loose-joints", "--out", str(out)]) == 0
     plan = json.loads((out / "plan.json").read_text())
     assert len(plan["steps"]) >= 2 and all(s["stone"].startswith("scan") for s in plan["steps"])
+    assert plan["target"]["joint_m"] is None

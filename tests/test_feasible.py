@@ -16,6 +16,53 @@ def test_region_grid_is_centred_and_covers_the_region():
     assert len(Region(0, 0.001, 0, 0.001).grid(0.01)) == 1
 
 
+def test_an_edge_region_releases_the_stones_end_at_the_grid_however_it_is_turned(shale_stones):
+    from drystack.feasible import _park, release_poses
+
+    stone = shale_stones[0]
+    hull = np.vstack(stone.parts)
+    config = FeasibleConfig(sampler="flat", orientations_per_position=6)
+    with World() as w:
+        _park(w, stone)
+        for edge in ("min", "max"):
+            region = Region(0.05, 0.06, -0.01, 0.01, edge, 0.005)
+            starts = release_poses(w, stone, region, config, np.random.default_rng(0))
+            assert len(starts) == 3 * 3 * 6  # x at 5 mm pitch, y at the run's 1 cm
+            x = np.array([p.apply(hull)[:, 0] for p in starts])
+            ends = x.min(axis=1) if edge == "min" else x.max(axis=1)
+            assert np.allclose(np.unique(np.round(ends, 9)), [0.05, 0.055, 0.06])
+            # the CoM lies on the side the stone reaches to, by at least half its thickness
+            com = np.array([p.p[0] for p in starts])
+            reach = com - ends if edge == "min" else ends - com
+            assert reach.min() > 0.5 * min(stone.extents_m)
+    with pytest.raises(ValueError, match="edge"):
+        Region(0, 1, 0, 1, "left")
+
+
+def test_a_region_with_a_span_releases_the_stone_turned_to_fit_it(shale_stones):
+    from drystack.feasible import _park, release_poses
+
+    stone = shale_stones[0]
+    hull = np.vstack(stone.parts)
+    config = FeasibleConfig(sampler="flat", orientations_per_position=4)
+    thin, middle, long = sorted(stone.extents_m)
+    fits = (middle + 0.3 * (long - middle), middle + 0.6 * (long - middle))
+    with World() as w:
+        _park(w, stone)
+
+        def spans(span):
+            region = Region(0.05, 0.07, -0.01, 0.01, span_m=span)
+            starts = release_poses(w, stone, region, config, np.random.default_rng(3))
+            assert len(starts) == 3 * 3 * 4  # as many as without a span
+            return np.array([np.ptp(p.apply(hull)[:, 0]) for p in starts])
+
+        free, fitted = spans(None), spans(fits)
+        assert not np.all((free >= fits[0]) & (free <= fits[1]))
+        assert np.all((fitted >= fits[0] - 1e-12) & (fitted <= fits[1] + 1e-12))
+        # a span no orientation has: the nearest misses, so the run's size stays the same
+        assert spans((2 * long, 3 * long)).min() > long
+
+
 def test_feasible_poses_on_flat_ground_stay_put_for_two_more_seconds(shale_stones):
     stone = shale_stones[0]
     with World() as w:

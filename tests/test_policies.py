@@ -4,7 +4,7 @@ from drystack.features import Features
 from drystack.policies import Candidate, PlacementContext, RandomPolicy, WallFilter
 
 
-def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True):
+def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True, x_range=None):
     f = Features(
         com=(0.0, 0.0, z),
         support_area_m2=area,
@@ -22,7 +22,7 @@ def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True):
         left_height_m=None,
         right_height_m=None,
     )
-    return Candidate(None, f, inward)
+    return Candidate(None, f, inward, x_range)
 
 
 RNG = np.random.default_rng(0)
@@ -113,3 +113,15 @@ def test_with_a_course_line_the_filter_takes_the_top_nearest_it():
     cs = [cand(z=0.03), cand(z=0.02), cand(z=0.025)]
     assert WallFilter().choose(cs, PlacementContext("corner", course_line_m=0.045), RNG).index == 2
     assert WallFilter().choose(cs, PlacementContext("corner", course_line_m=0.0), RNG).index == 1
+
+
+def test_the_stone_closing_a_course_leaves_the_narrower_joints():
+    # equal tops; in a gap 0.10-0.20 the second leaves joints of 5 mm, the others 30 and 25 mm
+    cs = [cand(x_range=(0.13, 0.19)), cand(x_range=(0.105, 0.195)), cand(x_range=(0.10, 0.175))]
+    closing = PlacementContext("middle", course_line_m=0.04, closing_gap_m=(0.10, 0.20))
+    assert WallFilter().choose(cs, closing, RNG).index == 1
+    # a top off the line by 3 cm weighs as much as a joint 3 cm wider
+    cs[1] = cand(z=0.05, x_range=(0.105, 0.195))
+    assert WallFilter().choose(cs, closing, RNG).index == 2
+    # without a gap to close only the tops count: the first of the equal ones
+    assert WallFilter().choose(cs, PlacementContext("middle", course_line_m=0.04), RNG).index == 0

@@ -30,6 +30,9 @@ def test_a_course_starts_with_corner_stones_at_its_ends(one_course):
     assert [s.role for s in steps[:2]] == ["corner", "corner"]
     left, right = steps[0].pose.position[0], steps[1].pose.position[0]
     assert left < WALL.x0_m + 0.07 and right > WALL.x1_m - 0.07
+    # laid tight (the default): released with their outer ends within 5 mm of the wall's ends
+    ends = [s.pose.apply(np.vstack(one_course.stones[s.stone].parts))[:, 0] for s in steps[:2]]
+    assert abs(ends[0].min() - WALL.x0_m) < 0.01 and abs(ends[1].max() - WALL.x1_m) < 0.01
     assert all(s.course == 0 for s in steps)
     for s in steps:
         x, y, _ = s.pose.position
@@ -227,15 +230,62 @@ def test_the_load_test_rejects_a_stone_that_stands_alone_but_tips_under_the_next
 def test_an_upper_corner_band_starts_over_the_stone_below_unless_offset():
     from drystack.targets import PlacedStone
 
+    loose = Wall(joint_m=None)
     below = PlacedStone(1, "a", 0, "corner", (0.1, 0.0, 0.02), (0.06, 0.14))
-    band = Wall().corner_region("left", below)
+    band = loose.corner_region("left", below)
     assert band.x_min == pytest.approx(0.1) and band.x_max == pytest.approx(0.13)
-    centred = Wall(corner_offset_m=0.0).corner_region("left", below)
+    assert band.edge is None
+    centred = Wall(joint_m=None, corner_offset_m=0.0).corner_region("left", below)
     assert 0.5 * (centred.x_min + centred.x_max) == pytest.approx(0.1)
-    right = Wall(corner_offset_m=0.0).corner_region(
+    right = Wall(joint_m=None, corner_offset_m=0.0).corner_region(
         "right", PlacedStone(2, "b", 0, "corner", (0.25, 0.0, 0.02), (0.21, 0.29))
     )
     assert 0.5 * (right.x_min + right.x_max) == pytest.approx(0.25)
+
+
+def test_tight_joints_release_corners_at_the_wall_ends_and_others_against_a_neighbour():
+    from drystack.targets import PlacedStone
+
+    wall = Wall(length_m=0.32)  # tight by default
+    below = PlacedStone(1, "a", 0, "corner", (0.1, 0.0, 0.02), (0.06, 0.14))
+    for course_below in (None, below):  # every course alike, whatever lies below
+        left = wall.corner_region("left", course_below)
+        assert (left.edge, left.x_min, left.x_max) == ("min", -0.005, 0.005)
+    right = wall.corner_region("right")
+    assert right.edge == "max" and 0.5 * (right.x_min + right.x_max) == pytest.approx(0.32)
+    # a wide gap is filled from a side: the stone's near end 2-12 mm from its neighbour
+    wide = (0.06, 0.26)
+    from_left, from_right = wall.middle_region(wide, "left"), wall.middle_region(wide, "right")
+    assert from_left.edge == "min" and (from_left.x_min, from_left.x_max) == pytest.approx(
+        (0.062, 0.072)
+    )
+    assert from_right.edge == "max" and (from_right.x_min, from_right.x_max) == pytest.approx(
+        (0.248, 0.258)
+    )
+    # turned to leave a gap worth filling beyond it (5 cm)
+    assert from_left.span_m == pytest.approx((0.0, 0.2 - 0.012 - 0.002 - 0.05))
+    # the gap's last stone is released by its CoM about the gap's middle, as before, but
+    # turned to span the gap less its joints, or up to 1 cm less
+    narrow = wall.middle_region((0.1, 0.2), "left")
+    assert narrow.edge is None and 0.5 * (narrow.x_min + narrow.x_max) == pytest.approx(0.15)
+    assert narrow.span_m == pytest.approx((0.086, 0.096))
+    loose = Wall(joint_m=None).middle_region((0.1, 0.2), "left")
+    assert loose.span_m is None and (loose.x_min, loose.x_max) == (narrow.x_min, narrow.x_max)
+
+
+def test_the_stone_closing_a_course_is_tried_by_the_length_it_can_span():
+    import trimesh
+
+    from drystack.planner import fit_bin
+    from drystack.stones import stone_from_mesh
+
+    slab = stone_from_mesh(trimesh.creation.box([0.08, 0.05, 0.03]), "slab")
+    assert fit_bin(slab, 0.03, 0.002) == 0
+    # lying flat it spans 5 cm (turned across the wall) to 9.4 cm (diagonally)
+    assert fit_bin(slab, 0.03, 0.002, 0.07) == 0
+    assert fit_bin(slab, 0.03, 0.002, 0.04) == 5  # 1 cm too long however turned
+    assert fit_bin(slab, 0.03, 0.002, 0.104) == 5  # 1 cm too short
+    assert fit_bin(slab, 0.034, 0.002, 0.104) == 7  # and 4 mm too thin
 
 
 def test_a_levelled_course_tries_its_drawn_stones_best_fitting_first(shale_stones, one_course):
@@ -246,7 +296,10 @@ def test_a_levelled_course_tries_its_drawn_stones_best_fitting_first(shale_stone
     refused = plan_wall(shale_stones, WALL, _RefuseAll(), CONFIG, seed=4).metrics["placements"]
     assert refused and all(len(p["trials"]) == CONFIG.max_trials for p in refused)
     for p in refused + one_course.metrics["placements"]:
-        bins = [fit_bin(by_id[t["stone"]], p["need_m"], CONFIG.fit_bin_m) for t in p["trials"]]
+        bins = [
+            fit_bin(by_id[t["stone"]], p["need_m"], CONFIG.fit_bin_m, p["span_m"])
+            for t in p["trials"]
+        ]
         assert bins == sorted(bins)
     # the first corner aims at the median thickness above the ground, the second at its top
     first, second = one_course.metrics["placements"][:2]
@@ -254,3 +307,65 @@ def test_a_levelled_course_tries_its_drawn_stones_best_fitting_first(shale_stone
     corner = one_course.steps[0]
     top = corner.pose.apply(np.vstack(by_id[corner.stone].parts))[:, 2].max()
     assert second["line_m"] == pytest.approx(top, abs=CONFIG.plan_drift_m)
+
+
+def test_a_through_stone_top_may_not_slope_toward_either_face():
+    wall, loose = Wall(length_m=0.32, through_fraction=0.6), Wall(length_m=0.32)  # off by default
+    tol, steep = np.radians(5), np.radians(15)
+    through = np.array([[0.0, -0.03, 0.0], [0.08, 0.03, 0.04]])  # spans 6 of the 7 cm
+    face = np.array([[0.0, -0.03, 0.0], [0.08, -0.01, 0.04]])  # 2 cm: one face's stone
+    a = np.radians(8)
+
+    def top(dx, dy):  # a top falling 8 deg toward (dx, dy)
+        return np.array([np.sin(a) * dx, np.sin(a) * dy, np.cos(a)])
+
+    def inward(w, normal, com, role, hull):
+        return w.top_is_inward(normal, a, com, role, hull, tol, steep)
+
+    off = (0.16, -0.002, 0.02)  # 2 mm off the mid-plane, toward -y
+    # toward the far (+y) face: "inward" by the CoM's side, but not for a through-stone
+    assert inward(loose, top(0, 1), off, "middle", through)
+    assert not inward(wall, top(0, 1), off, "middle", through)
+    # along the wall: no face to fall from (the side rule wants a fall across)
+    assert inward(wall, top(1, 0), off, "middle", through)
+    assert not inward(loose, top(1, 0), off, "middle", through)
+    # a corner's top still falls toward the wall's middle, not its end
+    assert inward(wall, top(1, 0), (0.03, 0.0, 0.02), "corner", through)
+    assert not inward(wall, top(-1, 0), (0.03, 0.0, 0.02), "corner", through)
+    # a stone of one face keeps the side rule; flat and steep tops as before
+    assert inward(wall, top(0, 1), off, "middle", face) and not inward(
+        wall, top(0, -1), off, "middle", face
+    )
+    assert wall.top_is_inward(top(0, 1), np.radians(4), off, "middle", through, tol, steep)
+    assert not wall.top_is_inward(top(1, 0), np.radians(20), off, "middle", through, tol, steep)
+
+
+def test_centre_on_bed_moves_an_upper_release_region_over_the_stones_below():
+    import trimesh
+
+    from drystack.feasible import Region
+    from drystack.geometry import Pose
+    from drystack.physics import World
+    from drystack.planner import WallPlanner
+    from drystack.stones import stone_from_mesh
+    from drystack.targets import PlacedStone
+
+    box = trimesh.creation.box([0.08, 0.05, 0.04])
+    stones = [stone_from_mesh(box, f"b{i}") for i in range(8)]
+    planner = WallPlanner(stones, Wall(length_m=0.32))
+    region = Region(0.08, 0.11, -0.01, 0.01)
+    for y, expected in ((0.012, 0.012), (0.03, 0.025)):  # kept inside the wall's faces
+        with World() as w:
+            body = w.add_stone(stones[0], Pose((0.1, y, 0.02)), static=True)
+            planner.world = w
+            planner.placed = {
+                body: PlacedStone(body, "b0", 0, "corner", (0.1, y, 0.02), (0.06, 0.14))
+            }
+            moved = planner._centred_on_bed(1, region, region)
+            assert 0.5 * (moved.y_min + moved.y_max) == pytest.approx(expected, abs=1e-6)
+            assert (moved.x_min, moved.x_max, moved.y_max - moved.y_min) == pytest.approx(
+                (0.08, 0.11, 0.02)
+            )
+            # nothing of the course below under it: left where it was
+            away = Region(0.2, 0.23, -0.01, 0.01)
+            assert planner._centred_on_bed(1, away, away) == away

@@ -251,31 +251,6 @@ def write_outputs(plan, out: Path, name: str, gif: bool) -> dict[str, Path]:
     return paths
 
 
-def _stage_stones(stones, out: Path):
-    """Write the stones' CoM-frame meshes beside the plan and reload them from there, so that
-    planning and every later rebuild from the plan file see identical stones."""
-    import trimesh
-
-    from drystack.plan import write_stone_meshes
-    from drystack.stones import stone_in_own_frame
-
-    written = write_stone_meshes(stones, out)
-    staged = []
-    for s in stones:
-        mesh = trimesh.load(out / written[s.id][0], force="mesh", process=False)
-        staged.append(
-            stone_in_own_frame(
-                mesh,
-                s.id,
-                mass_kg=s.mass_kg,
-                inertia_kg_m2=s.inertia_kg_m2,
-                friction=s.friction,
-                source=s.source,
-            )
-        )
-    return staged
-
-
 def candidate_pool(workers: int):
     """A :class:`~drystack.parallel.CandidatePool` of ``workers`` processes, or none for 1."""
     from contextlib import nullcontext
@@ -287,6 +262,7 @@ def candidate_pool(workers: int):
 
 def cmd_wall(args) -> int:
 
+    from drystack.plan import stage_stones
     from drystack.planner import PlannerConfig, plan_wall
     from drystack.policies import WALL_POLICIES
     from drystack.support import SupportConfig
@@ -299,12 +275,13 @@ def cmd_wall(args) -> int:
             thickness_m=args.thickness,
             courses=args.courses,
             corner_offset_m=args.corner_offset,
+            joint_m=args.joint / 1000 if args.joint is not None else None,
         )
     except ValueError as e:
         raise DrystackError(str(e)) from None
     stones = load_stones(args)
     out.mkdir(parents=True, exist_ok=True)
-    stones = _stage_stones(stones, out)
+    stones = stage_stones(stones, out)
     config = PlannerConfig(
         feasible=replace(
             PlannerConfig().feasible,
@@ -452,8 +429,10 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from drystack.planner import PlannerConfig
     from drystack.policies import WALL_POLICIES
+    from drystack.targets import Wall
 
     planner = PlannerConfig()  # the wall command's defaults are the planner's
+    joint_mm = Wall().joint_m * 1000
 
     parser = argparse.ArgumentParser(
         prog="drystack", description=__doc__.splitlines()[0] if __doc__ else None
@@ -509,6 +488,21 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wall.add_argument(
         "--courses", type=positive_int, default=4, help="number of courses (default 4)"
+    )
+    wall.add_argument(
+        "--joint",
+        type=non_negative_float,
+        default=joint_mm,
+        metavar="MM",
+        help="lay stones tight: corner stones with their outer end at the wall's end, the others "
+        f"released this far from their neighbour (default {joint_mm:g} mm)",
+    )
+    wall.add_argument(
+        "--loose-joints",
+        dest="joint",
+        action="store_const",
+        const=None,
+        help="release stones by their CoM over a band instead (the paper; corners over the stone below)",
     )
     wall.add_argument(
         "--corner-offset",

@@ -56,7 +56,7 @@ from drystack.feasible import (
     place,
     release_pose,
 )
-from drystack.features import pose_features, slopes_inward
+from drystack.features import pose_features
 from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
@@ -625,7 +625,8 @@ class _Replanner:
         hull = np.vstack(stone.parts)
         course = [p for p in placed.values() if p.course == step.course]
         for fp in poses:
-            if not wall.admits(fp, fp.pose.apply(hull), step.course, placed, world.ground):
+            world_hull = fp.pose.apply(hull)
+            if not wall.admits(fp, world_hull, step.course, placed, world.ground):
                 continue
             x = fp.pose.position[0]
             left = max((p for p in course if p.com[0] < x), key=lambda p: p.com[0], default=None)
@@ -641,10 +642,12 @@ class _Replanner:
                 support=self.support,
                 world=world,
             )
-            inward = slopes_inward(
+            inward = wall.top_is_inward(
                 feats.top_normal,
                 feats.top_slope_rad,
-                wall.inward(feats.com, step.role),
+                feats.com,
+                step.role,
+                world_hull,
                 self.flat_tol,
                 self.max_slope,
             )

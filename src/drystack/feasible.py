@@ -95,20 +95,37 @@ class FeasibleConfig:
 
 @dataclass(frozen=True)
 class Region:
-    """An axis-aligned rectangle of the xy plane, m, over which release positions are spread."""
+    """An axis-aligned rectangle of the xy plane, m, over which release positions are spread.
+
+    A grid position is where the stone's CoM is released, or, with ``edge`` (``min`` or
+    ``max``), where the stone's end toward -x (``min``) or +x (``max``) is: the stone, however
+    it is turned, is then released that far from a neighbour (a joint of known width). ``x_step_m``
+    overrides the grid's pitch along x. With ``span_m`` (lo, hi) the stone is released only in
+    orientations in which it spans lo to hi along x (where the sampler offers them): it then
+    fits the gap it is released into.
+    """
 
     x_min: float
     x_max: float
     y_min: float
     y_max: float
+    edge: str | None = None
+    x_step_m: float | None = None
+    span_m: tuple[float, float] | None = None
+
+    def __post_init__(self):
+        if self.edge not in (None, "min", "max"):
+            raise ValueError(f"unknown region edge '{self.edge}' (choose from min, max)")
 
     def grid(self, step_m: float) -> np.ndarray:
-        """(n, 2) positions on a grid of pitch ``step_m``, centred in the region."""
+        """(n, 2) positions on a grid of pitch ``step_m`` (along x, the region's own if it has
+        one), centred in the region."""
+        x_step = self.x_step_m if self.x_step_m is not None else step_m
         axes = []
-        for lo, hi in ((self.x_min, self.x_max), (self.y_min, self.y_max)):
-            n = int(np.floor((hi - lo) / step_m + 1e-9)) + 1
-            span = (n - 1) * step_m
-            axes.append(lo + 0.5 * ((hi - lo) - span) + step_m * np.arange(n))
+        for lo, hi, pitch in ((self.x_min, self.x_max, x_step), (self.y_min, self.y_max, step_m)):
+            n = int(np.floor((hi - lo) / pitch + 1e-9)) + 1
+            span = (n - 1) * pitch
+            axes.append(lo + 0.5 * ((hi - lo) - span) + pitch * np.arange(n))
         gx, gy = np.meshgrid(axes[0], axes[1], indexing="ij")
         return np.stack([gx.ravel(), gy.ravel()], axis=1)
 
@@ -433,11 +450,52 @@ def release_poses(
     """
     grid = region.grid(config.grid_step_m)
     n = config.orientations_per_position
-    rotations = SAMPLERS[config.sampler](rng, stone, len(grid) * n, config)
+    rotations = _sample(rng, stone, len(grid) * n, config, region.span_m)
+    xy = np.repeat(grid, n, axis=0)
+    if region.edge is not None:  # grid x is where the turned stone's end goes, not its CoM
+        hull = np.vstack(stone.parts)
+        x = np.array([rotations[k].apply(hull)[:, 0] for k in range(len(xy))])
+        xy[:, 0] -= x.min(axis=1) if region.edge == "min" else x.max(axis=1)
     return [
-        release_pose(world, stone, grid[k // n], rotations[k], config.clearance_m)
-        for k in range(len(grid) * n)
+        release_pose(world, stone, xy[k], rotations[k], config.clearance_m) for k in range(len(xy))
     ]
+
+
+SPAN_DRAWS = 16
+"""How many times a sampler is drawn for orientations whose span along x fits a region's."""
+
+
+def _sample(
+    rng: np.random.Generator,
+    stone: Stone,
+    count: int,
+    config: FeasibleConfig,
+    span_m: tuple[float, float] | None,
+) -> Rotation:
+    """``count`` orientations from the run's sampler; with ``span_m``, those of up to
+    :data:`SPAN_DRAWS` draws whose extent along x lies in it, in the order drawn, topped up
+    with the nearest misses if too few do (always ``count``, the same for the same rng)."""
+    sampler = SAMPLERS[config.sampler]
+    if span_m is None:
+        return sampler(rng, stone, count, config)
+    hull = np.vstack(stone.parts)
+    lo, hi = span_m
+    kept: list[Rotation] = []
+    misses: list[tuple[float, int, Rotation]] = []
+    for draw in range(SPAN_DRAWS):
+        r = sampler(rng, stone, count, config)
+        x = np.einsum("nj,mj->nm", r.as_matrix()[:, 0, :], hull)
+        span = x.max(axis=1) - x.min(axis=1)
+        miss = np.maximum(lo - span, 0.0) + np.maximum(span - hi, 0.0)
+        for k in range(count):
+            if miss[k] == 0.0:
+                kept.append(r[k])
+            else:
+                misses.append((float(miss[k]), draw * count + k, r[k]))
+        if len(kept) >= count:
+            break
+    kept += [m[2] for m in sorted(misses, key=lambda m: m[:2])[: max(0, count - len(kept))]]
+    return Rotation.concatenate(kept[:count])
 
 
 def release_pose(

@@ -100,6 +100,29 @@ def write_stone_meshes(stones: list[Stone], folder: Path) -> dict[str, tuple[str
     return out
 
 
+def stage_stones(stones: list[Stone], folder: str | Path) -> list[Stone]:
+    """Write the stones' CoM-frame meshes into ``folder`` (as :func:`save_plan` does) and load
+    them back from there, so that planning and every later rebuild from the plan file see
+    identical stones (a mesh written as text and read back differs in its last digits, and
+    a plan made with the unwritten stones diverges from its rebuild)."""
+    folder = Path(folder)
+    written = write_stone_meshes(stones, folder)
+    staged = []
+    for s in stones:
+        mesh = trimesh.load(folder / written[s.id][0], force="mesh", process=False)
+        staged.append(
+            stone_in_own_frame(
+                mesh,
+                s.id,
+                mass_kg=s.mass_kg,
+                inertia_kg_m2=s.inertia_kg_m2,
+                friction=s.friction,
+                source=s.source,
+            )
+        )
+    return staged
+
+
 def save_plan(plan: Plan, path: str | Path) -> Path:
     """Write ``plan`` to ``path`` (JSON) and its stones' meshes into ``stones/`` beside it."""
     path = Path(path)

@@ -19,7 +19,7 @@ import numpy as np
 from drystack import __version__
 from drystack.errors import DrystackError
 from drystack.feasible import FeasibleConfig, FeasiblePose, Region, feasible_poses, place
-from drystack.features import pose_features, slopes_inward
+from drystack.features import pose_features
 from drystack.geometry import rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
@@ -106,6 +106,10 @@ class PlannerConfig:
     stones first in every placement, stones that failed Filters 3-4 every time, and built
     4 / 2 / 1 / 0 and 2 / 3 / 3 / 1 stones per course.
 
+    With ``centre_on_bed`` (beyond the paper; off by default) a placement above the first
+    course releases its stones over the middle of the bed below (the course below's stones
+    under the region, the middles of their extents across the wall) instead of the wall's axis.
+
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
     keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
@@ -136,6 +140,7 @@ class PlannerConfig:
     level_courses: bool = True
     fit_bin_m: float = 0.002
     bed_margin_m: float = 0.02
+    centre_on_bed: bool = False
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -153,6 +158,7 @@ class PlacementRecord:
     budget_exhausted: bool = False
     line_m: float | None = None
     need_m: float | None = None
+    span_m: float | None = None
 
 
 class WallPlanner:
@@ -224,7 +230,8 @@ class WallPlanner:
                         for s in (first, "right" if first == "left" else "left")
                     ]
                     if all(
-                        self._place(course, "middle", r) is None for r in dict.fromkeys(regions)
+                        self._place(course, "middle", r, gaps[0]) is None
+                        for r in dict.fromkeys(regions)
                     ):
                         blocked.append(gaps[0])
 
@@ -272,6 +279,7 @@ class WallPlanner:
                     "budget_exhausted": r.budget_exhausted,
                     "line_m": r.line_m,
                     "need_m": r.need_m,
+                    "span_m": r.span_m,
                 }
                 for r in self.records
             ],
@@ -303,6 +311,33 @@ class WallPlanner:
     def _hull(self, body: int) -> np.ndarray:
         """The vertices (n, 3) of ``body``'s collision parts where it lies now, m."""
         return self.world.pose(body).apply(np.vstack(self.world.stone_of(body).parts))
+
+    def _lies_over(self, region: Region) -> Region:
+        """Where along the wall a stone released over ``region`` comes to lie: the region
+        itself, or, for a region of the stones' ends (:attr:`~drystack.feasible.Region.edge`),
+        the region grown by the remaining stones' median length the way the stones reach."""
+        if region.edge is None:
+            return region
+        length = float(np.median([max(s.extents_m) for s in self.remaining]))
+        if region.edge == "min":
+            return replace(region, x_max=region.x_max + length, edge=None)
+        return replace(region, x_min=region.x_min - length, edge=None)
+
+    def _centred_on_bed(self, course: int, region: Region, over: Region) -> Region:
+        """``region`` moved across the wall to the middle of the bed under ``over``: the mean
+        of the middles of the y-extents of the course below's stones that reach into it (kept
+        inside the wall). Stones below lie off the wall's axis by up to 15 mm; released over
+        the axis, a stone hangs over the bed's edge by as much."""
+        mids = []
+        for b, p in self.placed.items():
+            if p.course == course - 1 and p.x_range[0] < over.x_max and p.x_range[1] > over.x_min:
+                y = self._hull(b)[:, 1]
+                mids.append(0.5 * (float(y.min()) + float(y.max())))
+        if not mids:
+            return region
+        room = 0.5 * self.wall.thickness_m - 0.5 * (region.y_max - region.y_min)
+        shift = float(np.clip(np.mean(mids) - 0.5 * (region.y_min + region.y_max), -room, room))
+        return replace(region, y_min=region.y_min + shift, y_max=region.y_max + shift)
 
     def _bed_height(self, course: int, region: Region) -> float:
         """The highest point (m; 0 on the ground) of the courses below ``course`` within
@@ -346,10 +381,15 @@ class WallPlanner:
 
     # -- Algorithm 3 --------------------------------------------------------------------------
 
-    def _place(self, course: int, role: str, region: Region) -> Step | None:
+    def _place(
+        self, course: int, role: str, region: Region, gap: tuple[float, float] | None = None
+    ) -> Step | None:
         record = PlacementRecord(course, role)
         self.records.append(record)
-        line = self._course_line(course, region) if self.config.level_courses else None
+        over = self._lies_over(region)
+        if self.config.centre_on_bed and course > 0:
+            region = self._centred_on_bed(course, region, over)
+        line = self._course_line(course, over) if self.config.level_courses else None
         context = PlacementContext(
             role=role,
             course=course,
@@ -361,10 +401,16 @@ class WallPlanner:
         order = order[: self.config.max_trials]
         if line is not None:
             bin_m = self.config.fit_bin_m
-            need = line - self._bed_height(course, region) - (bin_m if role == "middle" else 0.0)
+            need = line - self._bed_height(course, over) - (bin_m if role == "middle" else 0.0)
+            span = None
+            if self.wall.joint_m is not None and gap is not None and region.edge is None:
+                # the stone that closes the course: it should also fill the gap's length
+                span = gap[1] - gap[0] - 2 * self.wall.joint_m
             # stable: stones that fit equally well stay in random order
-            order.sort(key=lambda s: fit_bin(s, need, bin_m))
-            record.line_m, record.need_m = line, need
+            order.sort(key=lambda s: fit_bin(s, need, bin_m, span))
+            record.line_m, record.need_m, record.span_m = line, need, span
+            if span is not None:
+                context = replace(context, closing_gap_m=gap)
         spent, t0 = 0, time.perf_counter()
         for trial, stone in enumerate(order, start=1):
             if self._over_budget(spent, time.perf_counter() - t0):
@@ -554,9 +600,8 @@ class WallPlanner:
         tol = np.radians(self.config.flat_tolerance_deg)
         out = []
         for fp in poses:
-            if not self.wall.admits(
-                fp, fp.pose.apply(hull), course, self.placed, self.world.ground
-            ):
+            world_hull = fp.pose.apply(hull)
+            if not self.wall.admits(fp, world_hull, course, self.placed, self.world.ground):
                 continue
             x = fp.pose.position[0]
             left = max(
@@ -576,14 +621,17 @@ class WallPlanner:
                 support=self.config.support,
                 world=self.world,
             )
-            inward = slopes_inward(
+            inward = self.wall.top_is_inward(
                 feats.top_normal,
                 feats.top_slope_rad,
-                self.wall.inward(feats.com, role),
+                feats.com,
+                role,
+                world_hull,
                 tol,
                 np.radians(self.config.max_top_slope_deg),
             )
-            out.append(Candidate(fp, feats, inward))
+            x_range = (float(world_hull[:, 0].min()), float(world_hull[:, 0].max()))
+            out.append(Candidate(fp, feats, inward, x_range))
         return out
 
     def _placed_stone(self, body: int, stone_id: str, course: int, role: str) -> PlacedStone:
@@ -603,10 +651,16 @@ class WallPlanner:
             self.placed[b] = self._placed_stone(b, p.stone_id, p.course, p.role)
 
 
-def fit_bin(stone: Stone, need_m: float, bin_m: float) -> int:
+def fit_bin(stone: Stone, need_m: float, bin_m: float, span_m: float | None = None) -> int:
     """How far ``stone``'s thickness (its smallest extent) is from ``need_m``, in bins of
-    ``bin_m``: the order in which a levelled course tries its stones."""
-    return round(abs(min(stone.extents_m) - need_m) / bin_m)
+    ``bin_m``: the order in which a levelled course tries its stones. With ``span_m``, plus how
+    far the length it can span along the wall is from ``span_m``: lying flat and turned, from
+    its middle extent (across the wall) to the diagonal of its two largest (turned diagonally)."""
+    thin, middle, long = sorted(stone.extents_m)
+    misfit = abs(thin - need_m)
+    if span_m is not None:
+        misfit += max(0.0, middle - span_m, span_m - float(np.hypot(middle, long)))
+    return round(misfit / bin_m)
 
 
 def bears(

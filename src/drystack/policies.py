@@ -27,11 +27,13 @@ from drystack.features import Features
 
 @dataclass(frozen=True)
 class Candidate:
-    """A feasible pose with its features and the target's verdict on its top slope."""
+    """A feasible pose with its features, the target's verdict on its top slope, and where
+    along the wall the stone then lies (its x-range, m; None where the target has no length)."""
 
     pose: FeasiblePose
     features: Features
     inward: bool
+    x_range_m: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -39,12 +41,14 @@ class PlacementContext:
     """What a policy may know about the placement: role (``corner``/``middle``/``tower``),
     course, the CoM heights (m) of the course's corner stones placed so far, and the height
     (m) the course's tops are levelled to (None: no line; see
-    :attr:`~drystack.planner.PlannerConfig.level_courses`)."""
+    :attr:`~drystack.planner.PlannerConfig.level_courses`), and the gap (x-range, m) the
+    stone is to close, if it is the last of its course (None: not known)."""
 
     role: str
     course: int = 0
     corner_heights_m: tuple[float, ...] = ()
     course_line_m: float | None = None
+    closing_gap_m: tuple[float, float] | None = None
 
 
 @dataclass(frozen=True)
@@ -133,10 +137,19 @@ class WallFilter(Policy):
         if len(idx) == 0:
             return Decision(None, sizes)
         if context.course_line_m is not None:
-            # beyond the paper: the pose whose top is nearest the course's line
-            tops = np.array([f[i].top_height_m for i in idx])
-            return Decision(int(idx[np.argmin(np.abs(tops - context.course_line_m))]), sizes)
+            # beyond the paper: the pose whose top is nearest the course's line, and for the
+            # stone closing a course, the one that leaves the narrower joints
+            miss = np.abs(np.array([f[i].top_height_m for i in idx]) - context.course_line_m)
+            gap = context.closing_gap_m
+            if gap is not None and all(candidates[i].x_range_m is not None for i in idx):
+                miss += np.array([_widest_joint(candidates[i].x_range_m, gap) for i in idx])
+            return Decision(int(idx[np.argmin(miss)]), sizes)
         return Decision(int(idx[rng.integers(len(idx))]), sizes)
+
+
+def _widest_joint(x_range: tuple[float, float], gap: tuple[float, float]) -> float:
+    """The wider of the joints (m) a stone lying over ``x_range`` leaves in ``gap``."""
+    return max(0.0, x_range[0] - gap[0], gap[1] - x_range[1])
 
 
 class RandomPolicy(Policy):

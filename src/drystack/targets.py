@@ -40,6 +40,31 @@ class Wall:
     ``min_gap_m``: the smallest gap in a course worth filling; ``corner_offset_m``: how far
     inward of the CoM of the outermost stone below the middle of an upper course's corner band
     lies (None: half the band, so that the band starts over that CoM).
+
+    ``joint_m`` (beyond the paper; None: off): stones are laid tight, as masons lay them. A
+    corner stone is released with its outer end at the wall's end (within ``joint_band_m``),
+    in every course, instead of over the stone below; a stone filling a course from one side
+    with its near end ``joint_m`` to ``joint_m + joint_band_m`` from its neighbour, however it
+    is turned (:attr:`~drystack.feasible.Region.edge`), at ``joint_step_m`` pitch. Without it a
+    stone is released with its CoM over a band and its end lands anywhere from on the
+    neighbour to 4 cm short of it: on the default wall such gaps of 2-5 cm, too narrow for any
+    stone lying flat, ran through courses 2-3 and every candidate of the fourth course's corner
+    slid into one and fell to the ground (seed 3). Laid tight, a stone is also turned to fit:
+    one filling from a side only in orientations that leave a gap of at least ``min_gap_m``
+    beyond it, the stone closing the course only in those that span the gap less its two
+    joints, or up to ``closing_slack_m`` less (:attr:`~drystack.feasible.Region.span_m`).
+
+    ``through_fraction`` (beyond the paper; None: off) reads Filter 1's inward slope for a wall
+    about one stone thick: a *through-stone*, one that spans at least this fraction of the
+    thickness, has no inward side across the wall, so its top may not slope toward either face
+    by more than the flat tolerance (see :meth:`top_is_inward`). Without it a through-stone
+    whose CoM lies a millimetre off the mid-plane counts as sloping inward when its top falls
+    toward the far face: the filter then kept stones off-centre toward the side their tops
+    fell from, course after course, and on seed 1 the fourth course's stones, released over
+    the mid-plane, slid off the far face (52 of 72 candidates of a corner). Off by default:
+    with tight joints, 0.6 built 4 / 4 / 4 / 0, 5 / 4 / 2 / 1 and 6 / 4 / 4 / 1 stones per
+    course on seeds 1, 2 and 4, the last two failing verify, against 5 / 4 / 4 / 1,
+    4 / 5 / 2 / 0 and 5 / 4 / 2 / 0, all verifying.
     """
 
     length_m: float = 0.32
@@ -53,6 +78,11 @@ class Wall:
     overhang_m: float = 0.015
     min_gap_m: float = 0.05
     middle_margin_m: float = 0.03
+    joint_m: float | None = 0.002
+    joint_band_m: float = 0.01
+    joint_step_m: float = 0.005
+    through_fraction: float | None = None
+    closing_slack_m: float = 0.01
 
     kind = "wall"
 
@@ -80,8 +110,17 @@ class Wall:
         of the course below on that side) and runs inward, so the corner stone bears on that
         stone and reaches over its joint with the next one, as masons bond corners, instead of
         stacking a column at the very end (which is a tower, the hardest structure to stack).
+        With :attr:`joint_m` the stone's outer end is released at the wall's end instead, in
+        every course (the end of the wall is built plumb, as a mason builds a wall head).
         """
         h = self.release_half_width_m
+        if self.joint_m is not None:
+            b = 0.5 * self.joint_band_m
+            if side == "left":
+                return Region(self.x0_m - b, self.x0_m + b, -h, h, "min", self.joint_step_m)
+            if side == "right":
+                return Region(self.x1_m - b, self.x1_m + b, -h, h, "max", self.joint_step_m)
+            raise ValueError(side)
         # the band's middle sits corner_offset_m inward of the CoM below (half the band: the
         # band starts over that CoM)
         offset = 0.5 * self.corner_band_m if self.corner_offset_m is None else self.corner_offset_m
@@ -113,12 +152,26 @@ class Wall:
     def middle_region(self, gap: tuple[float, float], side: str = "left") -> Region:
         """Release positions for a stone filling ``gap``: against the stone on its ``side``, as
         a mason closes a course from its ends, so that no gap too small to fill is left between
-        stones; a gap too narrow for that is released at its middle."""
+        stones (with :attr:`joint_m`, its near end that far from the stone); a gap too narrow
+        for that is released at its middle."""
         lo, hi = gap
         h = self.release_half_width_m
         if hi - lo < 2 * self.corner_inset_m + self.corner_band_m + self.min_gap_m:
             mid, half = 0.5 * (lo + hi), max(0.0, 0.5 * (hi - lo) - self.middle_margin_m)
-            return Region(mid - half, mid + half, -h, h)
+            span = None
+            if self.joint_m is not None:  # it closes the course: as long as the gap, or nearly
+                fill = hi - lo - 2 * self.joint_m
+                span = (max(0.0, fill - self.closing_slack_m), fill)
+            return Region(mid - half, mid + half, -h, h, span_m=span)
+        if self.joint_m is not None:
+            near, far = self.joint_m, self.joint_m + self.joint_band_m
+            # short enough to leave a gap worth filling
+            span = (0.0, hi - lo - far - self.joint_m - self.min_gap_m)
+            if side == "left":
+                return Region(lo + near, lo + far, -h, h, "min", self.joint_step_m, span)
+            if side == "right":
+                return Region(hi - far, hi - near, -h, h, "max", self.joint_step_m, span)
+            raise ValueError(side)
         if side == "left":
             x = lo + self.corner_inset_m
         elif side == "right":
@@ -126,6 +179,49 @@ class Wall:
         else:
             raise ValueError(side)
         return Region(x, x + self.corner_band_m, -h, h)
+
+    def top_is_inward(
+        self,
+        top_normal,
+        slope_rad: float,
+        com,
+        role: str,
+        world_hull: np.ndarray,
+        flat_tolerance_rad: float,
+        max_slope_rad: float,
+    ) -> bool:
+        """Filter 1's test: whether a stone's top (its normal, slope) at a pose slopes inward.
+
+        Flat tops (within ``flat_tolerance_rad``) pass and tops steeper than ``max_slope_rad``
+        fail. Otherwise, for a through-stone (its ``world_hull`` spans ``through_fraction`` of
+        the thickness or more) the slope across the wall must be within the flat tolerance and
+        a corner's slope along the wall must fall toward the middle (or be within the
+        tolerance); any other stone's top must fall toward the interior
+        (:func:`~drystack.features.slopes_inward` with :meth:`inward`), as with
+        ``through_fraction = None`` for every stone.
+        """
+        from drystack.features import slopes_inward
+
+        span = float(np.ptp(np.asarray(world_hull)[:, 1]))
+        if self.through_fraction is None or span < self.through_fraction * self.thickness_m:
+            return slopes_inward(
+                top_normal,
+                slope_rad,
+                self.inward(com, role),
+                flat_tolerance_rad,
+                max_slope_rad,
+            )
+        if slope_rad <= flat_tolerance_rad:
+            return True
+        if slope_rad > max_slope_rad:
+            return False
+        n = np.asarray(top_normal, dtype=float)
+        flat = np.tan(flat_tolerance_rad) * n[2]  # a horizontal part this small is flat
+        if abs(n[1]) > flat:
+            return False
+        if role != "corner" or abs(n[0]) <= flat:
+            return True
+        return bool(n[0] * np.sign(self.centre_x_m - float(com[0])) > 0.0)
 
     # -- what counts as in the target ---------------------------------------------------------
 

@@ -85,13 +85,13 @@ def cmd_tower(args) -> int:
     from rich.table import Table
 
     from drystack.cli import (
-        _stage_stones,
         candidate_pool,
         console,
         load_stones,
         progress_bar,
         write_outputs,
     )
+    from drystack.plan import stage_stones
     from drystack.policies import tower_policy
     from drystack.towers import plan_tower
     from drystack.verify import verify
@@ -101,7 +101,7 @@ def cmd_tower(args) -> int:
     weights = _weights_for(args, args.method == "weighted")
     stones = load_stones(args)
     out.mkdir(parents=True, exist_ok=True)
-    stones = _stage_stones(stones, out)
+    stones = stage_stones(stones, out)
     policy = tower_policy(args.method, weights, local_search=not args.no_local_search)
     with (
         candidate_pool(args.workers) as pool,
