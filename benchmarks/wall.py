@@ -8,7 +8,7 @@ already in results/wall-runs/ are not planned again.
                               [--load-test W] [--support contacts|geometric] [--bed-probes N]
                               [--plan-drift MM] [--max-trials N] [--level on|off]
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
-                              [--centre-on-bed on|off]
+                              [--centre-on-bed on|off] [--fit-spans on|off]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
@@ -20,7 +20,8 @@ check's seconds (0: off), ``--joints loose`` releases stones by their CoM over a
 paper) instead of laying them tight (``Wall.joint_m``), ``--inward through`` reads Filter 1's
 inward slope for through-stones as level across the wall, instead of by the side of the
 mid-plane a stone's CoM lies on (``Wall.through_fraction``), ``--centre-on-bed on`` releases the stones of upper courses
-over the middle of the bed below rather than the wall's axis (``PlannerConfig.centre_on_bed``).
+over the middle of the bed below rather than the wall's axis (``PlannerConfig.centre_on_bed``),
+``--fit-spans on`` turns the stones laid tight to fit their gaps (``Wall.fit_spans``).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
@@ -63,6 +64,7 @@ def settings(
     tight: bool | None = None,
     through: bool | None = None,
     centre_on_bed: bool | None = None,
+    fit_spans: bool | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -75,6 +77,9 @@ def settings(
     if through is not None and through != (wall.through_fraction is not None):
         wall = replace(wall, through_fraction=Wall.through_fraction if through else None)
         name += "-through" if through else "-side"
+    if fit_spans is not None and fit_spans != wall.fit_spans:
+        wall = replace(wall, fit_spans=fit_spans)
+        name += "-spans" if fit_spans else "-anyspan"
     if centre_on_bed is not None and centre_on_bed != config.centre_on_bed:
         config = replace(config, centre_on_bed=centre_on_bed)
         name += "-bedcentred" if centre_on_bed else "-axis"
@@ -164,6 +169,7 @@ def main() -> None:
     ap.add_argument("--joints", choices=("tight", "loose"), default=None)
     ap.add_argument("--inward", choices=("through", "side"), default=None)
     ap.add_argument("--centre-on-bed", choices=("on", "off"), default=None)
+    ap.add_argument("--fit-spans", choices=("on", "off"), default=None)
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -176,6 +182,7 @@ def main() -> None:
         None if args.joints is None else args.joints == "tight",
         None if args.inward is None else args.inward == "through",
         None if args.centre_on_bed is None else args.centre_on_bed == "on",
+        None if args.fit_spans is None else args.fit_spans == "on",
     )
     results = []
     for seed in range(args.first_seed, args.first_seed + args.walls):

@@ -262,15 +262,19 @@ def test_tight_joints_release_corners_at_the_wall_ends_and_others_against_a_neig
     assert from_right.edge == "max" and (from_right.x_min, from_right.x_max) == pytest.approx(
         (0.248, 0.258)
     )
-    # turned to leave a gap worth filling beyond it (5 cm)
-    assert from_left.span_m == pytest.approx((0.0, 0.2 - 0.012 - 0.002 - 0.05))
-    # the gap's last stone is released by its CoM about the gap's middle, as before, but
-    # turned to span the gap less its joints, or up to 1 cm less
+    assert from_left.span_m is None
+    # the gap's last stone is released by its CoM about the gap's middle, as before
     narrow = wall.middle_region((0.1, 0.2), "left")
     assert narrow.edge is None and 0.5 * (narrow.x_min + narrow.x_max) == pytest.approx(0.15)
-    assert narrow.span_m == pytest.approx((0.086, 0.096))
-    loose = Wall(joint_m=None).middle_region((0.1, 0.2), "left")
-    assert loose.span_m is None and (loose.x_min, loose.x_max) == (narrow.x_min, narrow.x_max)
+    assert narrow == Wall(joint_m=None).middle_region((0.1, 0.2), "left")
+    # fitting spans: turned to leave a gap worth filling beyond it (5 cm), or to span the
+    # gap less its joints, or up to 1 cm less
+    fit = Wall(length_m=0.32, fit_spans=True)
+    span = fit.middle_region(wide, "left").span_m
+    assert span == pytest.approx((0.0, 0.2 - 0.012 - 0.002 - 0.05))
+    closing = fit.middle_region((0.1, 0.2), "left")
+    assert closing.span_m == pytest.approx((0.086, 0.096))
+    assert (closing.x_min, closing.x_max) == (narrow.x_min, narrow.x_max)
 
 
 def test_the_stone_closing_a_course_is_tried_by_the_length_it_can_span():

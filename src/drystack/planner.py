@@ -98,8 +98,8 @@ class PlannerConfig:
     corners), in bins of ``fit_bin_m`` (random order within a bin); and the policy is told the
     line (:attr:`~drystack.policies.PlacementContext.course_line_m`), so that the wall filter
     takes the pose of X_F5 whose top is nearest it rather than one at random. Over seeds 1-5 of
-    the default wall (``results/wall.md``) levelled courses built 4.2 / 3.6 / 2.6 / 1.2 stones
-    per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4 and 5 of 5 with random
+    the default wall with loose joints (``results/wall-loose.md``) levelled courses built 4.2 /
+    3.6 / 2.6 / 1.2 stones per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4 and 5 of 5 with random
     stones and poses (``level_courses=False``, ``results/wall-unlevelled.md``), whose walls
     are columns of stones more than courses. Ordering all the remaining stones by fit
     instead of the drawn ones (seeds 1 and 3, without the fresh check) tried the same few
@@ -109,6 +109,9 @@ class PlannerConfig:
     With ``centre_on_bed`` (beyond the paper; off by default) a placement above the first
     course releases its stones over the middle of the bed below (the course below's stones
     under the region, the middles of their extents across the wall) instead of the wall's axis.
+    Not yet measured on whole walls (traced on seed 1 with tight joints: the third course's
+    stones lay up to 15 mm off the axis and the fourth's, released over it, slid off the far
+    face).
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget

@@ -49,10 +49,14 @@ class Wall:
     stone is released with its CoM over a band and its end lands anywhere from on the
     neighbour to 4 cm short of it: on the default wall such gaps of 2-5 cm, too narrow for any
     stone lying flat, ran through courses 2-3 and every candidate of the fourth course's corner
-    slid into one and fell to the ground (seed 3). Laid tight, a stone is also turned to fit:
-    one filling from a side only in orientations that leave a gap of at least ``min_gap_m``
-    beyond it, the stone closing the course only in those that span the gap less its two
-    joints, or up to ``closing_slack_m`` less (:attr:`~drystack.feasible.Region.span_m`).
+    slid into one and fell to the ground (seed 3).
+
+    With ``fit_spans`` (and tight joints; off by default) a stone is also turned to fit: one
+    filling from a side only in orientations that leave a gap of at least ``min_gap_m`` beyond
+    it, the stone closing the course only in those that span the gap less its two joints, or
+    up to ``closing_slack_m`` less (:attr:`~drystack.feasible.Region.span_m`). Measured on
+    seeds 1, 3 and 4 it built 4 / 4 / 4 / 0, 5 / 4 / 1 / 0 (failing verify) and 5 / 4 / 3 / 0
+    stones per course, no fourth course on any.
 
     ``through_fraction`` (beyond the paper; None: off) reads Filter 1's inward slope for a wall
     about one stone thick: a *through-stone*, one that spans at least this fraction of the
@@ -82,6 +86,7 @@ class Wall:
     joint_band_m: float = 0.01
     joint_step_m: float = 0.005
     through_fraction: float | None = None
+    fit_spans: bool = False
     closing_slack_m: float = 0.01
 
     kind = "wall"
@@ -159,14 +164,15 @@ class Wall:
         if hi - lo < 2 * self.corner_inset_m + self.corner_band_m + self.min_gap_m:
             mid, half = 0.5 * (lo + hi), max(0.0, 0.5 * (hi - lo) - self.middle_margin_m)
             span = None
-            if self.joint_m is not None:  # it closes the course: as long as the gap, or nearly
+            if self.joint_m is not None and self.fit_spans:  # it closes the course: as long
                 fill = hi - lo - 2 * self.joint_m
-                span = (max(0.0, fill - self.closing_slack_m), fill)
+                span = (max(0.0, fill - self.closing_slack_m), fill)  # as the gap, or nearly
             return Region(mid - half, mid + half, -h, h, span_m=span)
         if self.joint_m is not None:
             near, far = self.joint_m, self.joint_m + self.joint_band_m
-            # short enough to leave a gap worth filling
-            span = (0.0, hi - lo - far - self.joint_m - self.min_gap_m)
+            span = None
+            if self.fit_spans:  # short enough to leave a gap worth filling
+                span = (0.0, hi - lo - far - self.joint_m - self.min_gap_m)
             if side == "left":
                 return Region(lo + near, lo + far, -h, h, "min", self.joint_step_m, span)
             if side == "right":
