@@ -453,12 +453,18 @@ def release_poses(
     rotations = _sample(rng, stone, len(grid) * n, config, region.span_m)
     xy = np.repeat(grid, n, axis=0)
     if region.edge is not None:  # grid x is where the turned stone's end goes, not its CoM
-        hull = np.vstack(stone.parts)
-        x = np.array([rotations[k].apply(hull)[:, 0] for k in range(len(xy))])
-        xy[:, 0] -= x.min(axis=1) if region.edge == "min" else x.max(axis=1)
+        lo, hi = _x_extents(rotations, np.vstack(stone.parts))
+        xy[:, 0] -= lo if region.edge == "min" else hi
     return [
         release_pose(world, stone, xy[k], rotations[k], config.clearance_m) for k in range(len(xy))
     ]
+
+
+def _x_extents(rotations: Rotation, points: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The least and greatest x (n,) of ``points`` (m, 3) turned by each of ``rotations`` (one
+    ``apply`` each: a batched product rounds differently, and release poses must not change)."""
+    x = np.array([r.apply(points)[:, 0] for r in rotations])
+    return x.min(axis=1), x.max(axis=1)
 
 
 SPAN_DRAWS = 16
@@ -484,8 +490,8 @@ def _sample(
     misses: list[tuple[float, int, Rotation]] = []
     for draw in range(SPAN_DRAWS):
         r = sampler(rng, stone, count, config)
-        x = np.einsum("nj,mj->nm", r.as_matrix()[:, 0, :], hull)
-        span = x.max(axis=1) - x.min(axis=1)
+        x_lo, x_hi = _x_extents(r, hull)
+        span = x_hi - x_lo
         miss = np.maximum(lo - span, 0.0) + np.maximum(span - hi, 0.0)
         for k in range(count):
             if miss[k] == 0.0:

@@ -99,8 +99,8 @@ class PlannerConfig:
     line (:attr:`~drystack.policies.PlacementContext.course_line_m`), so that the wall filter
     takes the pose of X_F5 whose top is nearest it rather than one at random. Over seeds 1-5 of
     the default wall with loose joints (``results/wall-loose.md``) levelled courses built 4.2 /
-    3.6 / 2.6 / 1.2 stones per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4 and 5 of 5 with random
-    stones and poses (``level_courses=False``, ``results/wall-unlevelled.md``), whose walls
+    3.6 / 2.6 / 1.2 stones per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4
+    and 5 of 5 with random stones and poses (``level_courses=False``, ``results/wall-unlevelled.md``), whose walls
     are columns of stones more than courses. Ordering all the remaining stones by fit
     instead of the drawn ones (seeds 1 and 3, without the fresh check) tried the same few
     stones first in every placement, stones that failed Filters 3-4 every time, and built
@@ -406,7 +406,7 @@ class WallPlanner:
             bin_m = self.config.fit_bin_m
             need = line - self._bed_height(course, over) - (bin_m if role == "middle" else 0.0)
             span = None
-            if self.wall.joint_m is not None and gap is not None and region.edge is None:
+            if self.wall.joint_m is not None and gap is not None and self.wall.closes(gap):
                 # the stone that closes the course: it should also fill the gap's length
                 span = gap[1] - gap[0] - 2 * self.wall.joint_m
             # stable: stones that fit equally well stay in random order

@@ -154,6 +154,11 @@ class Wall:
             free.append((cursor, self.x1_m))
         return sorted((g for g in free if g[1] - g[0] >= self.min_gap_m), key=lambda g: g[0] - g[1])
 
+    def closes(self, gap: tuple[float, float]) -> bool:
+        """Whether the stone filling ``gap`` is the last of its course: the gap is too narrow to
+        be filled from a side with a gap worth filling left beyond the stone."""
+        return gap[1] - gap[0] < 2 * self.corner_inset_m + self.corner_band_m + self.min_gap_m
+
     def middle_region(self, gap: tuple[float, float], side: str = "left") -> Region:
         """Release positions for a stone filling ``gap``: against the stone on its ``side``, as
         a mason closes a course from its ends, so that no gap too small to fill is left between
@@ -161,7 +166,7 @@ class Wall:
         for that is released at its middle."""
         lo, hi = gap
         h = self.release_half_width_m
-        if hi - lo < 2 * self.corner_inset_m + self.corner_band_m + self.min_gap_m:
+        if self.closes(gap):
             mid, half = 0.5 * (lo + hi), max(0.0, 0.5 * (hi - lo) - self.middle_margin_m)
             span = None
             if self.joint_m is not None and self.fit_spans:  # it closes the course: as long
