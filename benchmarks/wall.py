@@ -4,7 +4,7 @@ least 3 stones), stones per course, verify pass rate, shake survival and plannin
 stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls
 already in results/wall-runs/ are not planned again.
 
-    python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1] [--shake-mm 2 --shake-hz 2]
+    python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1 | --seeds 1,4] [--shake-mm 2 --shake-hz 2]
                               [--load-test W] [--support contacts|geometric] [--bed-probes N]
                               [--plan-drift MM] [--max-trials N] [--level on|off]
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
@@ -157,6 +157,13 @@ def main() -> None:
     ap.add_argument("--walls", type=int, default=5)
     ap.add_argument("--stones", type=int, default=24)
     ap.add_argument("--first-seed", type=int, default=1)
+    ap.add_argument(
+        "--seeds",
+        type=lambda t: [int(x) for x in t.split(",")],
+        default=None,
+        metavar="S,S,...",
+        help="these seeds instead of --walls from --first-seed",
+    )
     ap.add_argument("--shake-mm", type=float, default=2.0)
     ap.add_argument("--shake-hz", type=float, default=2.0)
     ap.add_argument("--load-test", type=float, default=0.0, metavar="W")
@@ -185,7 +192,8 @@ def main() -> None:
         None if args.fit_spans is None else args.fit_spans == "on",
     )
     results = []
-    for seed in range(args.first_seed, args.first_seed + args.walls):
+    seeds = args.seeds or range(args.first_seed, args.first_seed + args.walls)
+    for seed in seeds:
         r = run_one(seed, args.stones, args.shake_mm, args.shake_hz, name, config, wall)
         print(
             f"seed {seed}: courses {r['stones_per_course']}, verify {'pass' if r['verify_passed'] else 'FAIL'}, {r['planning_seconds']:.0f} s",
