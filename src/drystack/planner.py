@@ -110,10 +110,10 @@ class PlannerConfig:
     course releases its stones over the middle of the bed below (the course below's stones
     under the region, the middles of their extents across the wall) instead of the wall's axis.
     Traced on seed 1 with tight joints: the third course's stones lay up to 15 mm off the axis
-    and the fourth's, released over it, slid off the far face. With it seeds 1 and 4 of the
-    default wall built 5 / 4 / 4 / 3 (complete) and 5 / 2 / 3 / 1 stones per course, both
-    verifying, against 5 / 4 / 1 / 0 and 5 / 4 / 1 / 0 (``results/wall-bedcentred.md``);
-    off until more seeds are measured.
+    and the fourth's, released over it, slid off the far face. With it seeds 1-4 of the
+    default wall built 4.8 / 3.8 / 3.0 / 1.0 stones per course (seed 1 complete), all
+    verifying, against 4.75 / 4.25 / 2.25 / 0.25 (``results/wall-bedcentred.md``); off until
+    seed 5 and the demo are measured with it.
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
