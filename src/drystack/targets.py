@@ -48,8 +48,8 @@ class Wall:
     is turned (:attr:`~drystack.feasible.Region.edge`), at ``joint_step_m`` pitch. Without it a
     stone is released with its CoM over a band and its end lands anywhere from on the
     neighbour to 4 cm short of it: on the default wall such gaps of 2-5 cm, too narrow for any
-    stone lying flat, ran through courses 2-3 and every candidate of the fourth course's corner
-    slid into one and fell to the ground (seed 3).
+    stone lying flat, ran through courses 2-3 and 95 of the 96 candidates of the fourth
+    course's corner slid into one and fell to the ground (seed 3).
 
     With ``fit_spans`` (and tight joints; off by default) a stone is also turned to fit: one
     filling from a side only in orientations that leave a gap of at least ``min_gap_m`` beyond
