@@ -8,7 +8,8 @@ already in results/wall-runs/ are not planned again.
                               [--load-test W] [--support contacts|geometric] [--bed-probes N]
                               [--plan-drift MM] [--max-trials N] [--level on|off]
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
-                              [--centre-on-bed on|off] [--fit-spans on|off]
+                              [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
+                              [--rebuilt-stand S]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
@@ -21,7 +22,10 @@ paper) instead of laying them tight (``Wall.joint_m``), ``--inward through`` rea
 inward slope for through-stones as level across the wall, instead of by the side of the
 mid-plane a stone's CoM lies on (``Wall.through_fraction``), ``--centre-on-bed on`` releases the stones of upper courses
 over the middle of the bed below rather than the wall's axis (``PlannerConfig.centre_on_bed``),
-``--fit-spans on`` turns the stones laid tight to fit their gaps (``Wall.fit_spans``).
+``--fit-spans on`` turns the stones laid tight to fit their gaps (``Wall.fit_spans``),
+``--min-bed CM2`` asks each stone below the top course for a bed of that many cm^2 for the next
+course (``PlannerConfig.min_bed_m2``; 0: off), ``--rebuilt-stand S`` keeps a placement only if
+the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt_stand_s``; 0: off).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
@@ -65,6 +69,8 @@ def settings(
     through: bool | None = None,
     centre_on_bed: bool | None = None,
     fit_spans: bool | None = None,
+    min_bed_cm2: float | None = None,
+    rebuilt_s: float | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -83,6 +89,12 @@ def settings(
     if centre_on_bed is not None and centre_on_bed != config.centre_on_bed:
         config = replace(config, centre_on_bed=centre_on_bed)
         name += "-bedcentred" if centre_on_bed else "-axis"
+    if min_bed_cm2 is not None and min_bed_cm2 / 1e4 != config.min_bed_m2:
+        config = replace(config, min_bed_m2=min_bed_cm2 / 1e4 if min_bed_cm2 > 0 else None)
+        name += f"-minbed{min_bed_cm2:g}"
+    if rebuilt_s is not None and rebuilt_s != config.rebuilt_stand_s:
+        config = replace(config, rebuilt_stand_s=rebuilt_s)
+        name += f"-rebuilt{rebuilt_s:g}"
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -177,6 +189,8 @@ def main() -> None:
     ap.add_argument("--inward", choices=("through", "side"), default=None)
     ap.add_argument("--centre-on-bed", choices=("on", "off"), default=None)
     ap.add_argument("--fit-spans", choices=("on", "off"), default=None)
+    ap.add_argument("--min-bed", type=non_negative_float, default=None, metavar="CM2")
+    ap.add_argument("--rebuilt-stand", type=non_negative_float, default=None, metavar="S")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -190,6 +204,8 @@ def main() -> None:
         None if args.inward is None else args.inward == "through",
         None if args.centre_on_bed is None else args.centre_on_bed == "on",
         None if args.fit_spans is None else args.fit_spans == "on",
+        args.min_bed,
+        args.rebuilt_stand,
     )
     results = []
     seeds = args.seeds or range(args.first_seed, args.first_seed + args.walls)

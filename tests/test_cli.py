@@ -2,6 +2,7 @@ import json
 import subprocess
 import sys
 
+import pytest
 import trimesh
 
 from drystack.cli import main
@@ -72,6 +73,7 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     args = ["wall", "--generate", "shale:6", "--seed", "2", "--length", "0.2", "--courses", "1"]
     checks = ["--tilt-test", "2", "--max-commits", "4", "--corner-offset", "0.01"]
     checks += ["--plan-drift", "4", "--bed-probes", "6", "--joint", "3"]
+    checks += ["--min-bed", "4", "--centre-on-bed"]  # one course: neither changes the plan
     assert (
         main([*args, *checks, "--orientations", "2", "--max-trials", "2", "--out", str(out)]) == 0
     )
@@ -81,6 +83,7 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     planner = written["parameters"]["planner"]
     assert planner["tilt_test_deg"] == 2 and planner["max_commits"] == 4
     assert planner["plan_drift_m"] == 0.004 and planner["bed_probes"] == 6
+    assert planner["min_bed_m2"] == pytest.approx(0.0004) and planner["centre_on_bed"]
     assert written["target"]["corner_offset_m"] == 0.01 and written["target"]["joint_m"] == 0.003
     assert planner["support"]["method"] == "geometric"  # the default (the paper's: contacts)
     assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

@@ -4,7 +4,7 @@ import trimesh
 from shapes import extruded
 
 from drystack.feasible import FeasibleConfig, FeasiblePose, drop_and_settle
-from drystack.features import pose_features, slopes_inward, top_surface
+from drystack.features import bed_area, pose_features, slopes_inward, top_surface
 from drystack.geometry import Pose
 from drystack.physics import World
 from drystack.stones import stone_from_mesh
@@ -110,3 +110,31 @@ def test_a_steep_inward_top_is_not_a_gentle_inward_slope():
     normal = np.array([np.sin(np.radians(30)), 0.0, np.cos(np.radians(30))])
     assert slopes_inward(normal, np.radians(30), [1.0, 0.0], np.radians(5))
     assert not slopes_inward(normal, np.radians(30), [1.0, 0.0], np.radians(5), np.radians(15))
+
+
+def _as_in_file(stone, turn=None) -> Pose:
+    """The pose that puts ``stone`` where its mesh file has it, turned by ``turn`` (4x4)."""
+    m = stone.file_from_stone if turn is None else turn @ stone.file_from_stone
+    return Pose.from_matrix(m)
+
+
+def test_a_flat_top_offers_its_whole_face_as_bed_and_a_ridge_none():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    assert bed_area(box, _as_in_file(box)) == pytest.approx(0.08 * 0.06, rel=1e-6)
+    # tilted 10 deg the top is still one plane (its area measured in that plane)
+    tilt = trimesh.transformations.rotation_matrix(np.radians(10), [1, 0, 0])
+    assert bed_area(box, _as_in_file(box, tilt)) == pytest.approx(0.08 * 0.06, rel=1e-6)
+    # on its edge (45 deg) no hull face is near level: nothing to lay a stone on
+    edge = trimesh.transformations.rotation_matrix(np.radians(45), [1, 0, 0])
+    assert bed_area(box, _as_in_file(box, edge)) == 0.0
+    # a roof (triangular prism) ridge up: its faces average out level, but it offers no bed
+    roof = stone_from_mesh(
+        extruded([(0, 0), (0.06, 0), (0.03, 0.03)], [(0, 1, 2)], 0.08), "roof"
+    )
+    up = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])  # outline y -> z
+    assert bed_area(roof, _as_in_file(roof, up)) == 0.0
+    _, slope = top_surface(roof, _as_in_file(roof, up))
+    assert slope < np.radians(1.0)  # the top surface's mean normal reads it as flat
+    # upside down, its base is a 6 x 8 cm bed
+    down = trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0])
+    assert bed_area(roof, _as_in_file(roof, down)) == pytest.approx(0.06 * 0.08, rel=1e-6)

@@ -4,7 +4,7 @@ from drystack.features import Features
 from drystack.policies import Candidate, PlacementContext, RandomPolicy, WallFilter
 
 
-def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True, x_range=None):
+def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True, x_range=None, bed=0.0):
     f = Features(
         com=(0.0, 0.0, z),
         support_area_m2=area,
@@ -21,6 +21,7 @@ def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True, x_range=None):
         distance_to_previous_m=None,
         left_height_m=None,
         right_height_m=None,
+        bed_area_m2=bed,
     )
     return Candidate(None, f, inward, x_range)
 
@@ -125,3 +126,10 @@ def test_the_stone_closing_a_course_leaves_the_narrower_joints():
     assert WallFilter().choose(cs, closing, RNG).index == 2
     # without a gap to close only the tops count: the first of the equal ones
     assert WallFilter().choose(cs, PlacementContext("middle", course_line_m=0.04), RNG).index == 0
+
+
+def test_filter_1_asks_for_a_bed_only_when_told_to():
+    cs = [cand(bed=0.0001), cand(bed=0.0006), cand(bed=0.0008, inward=False)]
+    d = WallFilter().choose(cs, PlacementContext("middle", min_bed_m2=0.0005), RNG)
+    assert d.sizes["X_F1"] == 1 and d.index == 1
+    assert WallFilter().choose(cs, PlacementContext("middle"), RNG).sizes["X_F1"] == 2

@@ -78,6 +78,15 @@ class _RefuseAll(Policy):
         return Decision(None, {"X_F": len(candidates)})
 
 
+def test_the_planner_stops_at_a_course_it_could_lay_no_stone_of(shale_stones):
+    from dataclasses import replace
+
+    config = replace(CONFIG, max_trials=1)
+    plan = plan_wall(shale_stones, replace(WALL, courses=3), _RefuseAll(), config, seed=4)
+    assert plan.steps == [] and plan.stones_per_course() == []
+    assert {r["course"] for r in plan.metrics["placements"]} == {0}
+
+
 def test_a_candidate_budget_stops_a_placement_after_the_trial_that_spends_it(shale_stones):
     from dataclasses import replace
 
@@ -373,3 +382,27 @@ def test_centre_on_bed_moves_an_upper_release_region_over_the_stones_below():
             # nothing of the course below under it: left where it was
             away = Region(0.2, 0.23, -0.01, 0.01)
             assert planner._centred_on_bed(1, away, away) == away
+
+
+def test_the_rebuilt_check_keeps_a_plan_that_stands_and_not_one_that_falls():
+    import trimesh
+
+    from drystack.geometry import Pose
+    from drystack.plan import Step
+    from drystack.planner import WallPlanner
+    from drystack.stones import stone_from_mesh
+
+    box = trimesh.creation.box([0.08, 0.05, 0.04])
+    stones = [stone_from_mesh(box, f"b{i}") for i in range(8)]
+    planner = WallPlanner(stones, Wall(length_m=0.32), config=PlannerConfig(rebuilt_stand_s=0.5))
+    # a box on the ground, its CoM frame laid as its file has it (extents along x, y, z)
+    flat = Pose.from_matrix(stones[0].file_from_stone)
+    on_ground = Pose((0.05, 0.0, 0.02), flat.quat_xyzw)
+    planner.steps = []  # as plan() starts
+    assert planner._stands_as_planned(stones[0], on_ground, 0)
+    planner.steps = [Step(stone="b0", pose=on_ground, course=0)]
+    # a second box laid on it, and one cantilevered off its end, which tips when rebuilt
+    assert planner._stands_as_planned(stones[1], Pose((0.05, 0.0, 0.06), flat.quat_xyzw), 1)
+    assert not planner._stands_as_planned(stones[1], Pose((0.13, 0.0, 0.06), flat.quat_xyzw), 1)
+    assert "rebuilt_stand_s" in PlannerConfig(rebuilt_stand_s=1.0).to_json()
+    assert "rebuilt_stand_s" not in PlannerConfig().to_json()  # off: recorded as before it existed

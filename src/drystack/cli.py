@@ -302,6 +302,9 @@ def cmd_wall(args) -> int:
         fresh_stand_s=args.fresh_stand,
         max_candidates_per_placement=args.budget_candidates,
         max_seconds_per_placement=args.budget_seconds,
+        centre_on_bed=args.centre_on_bed,
+        min_bed_m2=args.min_bed / 1e4 if args.min_bed > 0 else None,
+        rebuilt_stand_s=args.rebuilt_stand,
     )
     policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
@@ -549,6 +552,29 @@ def build_parser() -> argparse.ArgumentParser:
         default=planner.feasible.reseed,
         help="release a candidate once more where it came to rest too far from its release "
         f"(default {'on' if planner.feasible.reseed else 'off'}; the paper: off)",
+    )
+    wall.add_argument(
+        "--centre-on-bed",
+        action=argparse.BooleanOptionalAction,
+        default=planner.centre_on_bed,
+        help="release stones above the first course over the middle of the bed below instead "
+        f"of the wall's axis (default {'on' if planner.centre_on_bed else 'off'})",
+    )
+    wall.add_argument(
+        "--min-bed",
+        type=non_negative_float,
+        default=(planner.min_bed_m2 or 0.0) * 1e4,
+        metavar="CM2",
+        help="a stone below the top course must offer the next a flat bed of this many cm^2 "
+        "(checked with Filter 1; default 0: off)",
+    )
+    wall.add_argument(
+        "--rebuilt-stand",
+        type=non_negative_float,
+        default=planner.rebuilt_stand_s,
+        metavar="S",
+        help="keep a placement only if the plan so far stands S seconds rebuilt from its poses "
+        f"in a fresh world, as drystack verify rebuilds it (default {planner.rebuilt_stand_s:g}; 0: off)",
     )
     wall.add_argument(
         "--load-test",

@@ -15,6 +15,10 @@ Definitions the paper leaves open, closed here (DESIGN.md):
 - *Inward sloping*: the top surface is flat within a tolerance, or slopes down toward the
   structure's interior (see :func:`slopes_inward`).
 - *Interlocking*: the number of placed stones the stone touches (the ground not counted).
+- *Bed* (beyond the paper): the area a flat stone laid on this one would rest on: over the
+  near-level planes of the stone's convex hull (see :func:`bed_area`), the largest area of the
+  hull's points within a small gap of the plane. A ridge or a peak offers almost none, however
+  level its faces average out to (the top surface above reads a ridge as flat).
 """
 
 from __future__ import annotations
@@ -23,12 +27,16 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
+from scipy.spatial import ConvexHull, QhullError
+
 from drystack.feasible import FeasiblePose
 from drystack.geometry import support_polygon
 from drystack.stones import Stone
 from drystack.support import SupportConfig, support_patch, world_structure
 
 TOP_FACE_MAX_TILT_DEG = 70.0
+BED_MAX_TILT_DEG = 20.0
+BED_GAP_M = 0.002
 
 
 @dataclass(frozen=True)
@@ -55,6 +63,7 @@ class Features:
     distance_to_previous_m: float | None
     left_height_m: float | None
     right_height_m: float | None
+    bed_area_m2: float = 0.0
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -73,6 +82,36 @@ def top_surface(stone: Stone, pose) -> tuple[np.ndarray, float]:
     n = (normals[up] * areas[up, None]).sum(axis=0)
     n /= np.linalg.norm(n)
     return n, float(np.arccos(np.clip(n[2], -1.0, 1.0)))
+
+
+def bed_area(
+    stone: Stone, pose, max_tilt_deg: float = BED_MAX_TILT_DEG, gap_m: float = BED_GAP_M
+) -> float:
+    """The bed (m^2) the stone offers at ``pose`` to a flat stone laid on it: for each face of
+    its convex hull tilted less than ``max_tilt_deg`` from level, the area (in that face's plane)
+    of the convex hull of the hull's vertices within ``gap_m`` below the face's plane; the largest.
+    0 when no hull face is that level or the points span no area."""
+    hull = stone.mesh.convex_hull
+    rot = pose.rotation
+    v = rot.apply(np.array(hull.vertices))
+    n = rot.apply(np.array(hull.face_normals))
+    up = np.flatnonzero(n[:, 2] > np.cos(np.radians(max_tilt_deg)))
+    if len(up) == 0:
+        return 0.0
+    origin = v[np.array(hull.faces)[up, 0]]
+    # height of every vertex over each level face's plane (<= 0: the hull is convex)
+    depth = n[up] @ v.T - np.sum(n[up] * origin, axis=1)[:, None]
+    best = 0.0
+    for k, row in enumerate(depth):
+        near = v[row > -gap_m]
+        if len(near) < 3:
+            continue
+        try:
+            area = ConvexHull(near[:, :2]).volume / n[up[k], 2]
+        except QhullError:  # collinear: a ridge
+            continue
+        best = max(best, float(area))
+    return best
 
 
 def slopes_inward(
@@ -167,4 +206,5 @@ def pose_features(
         else float(np.linalg.norm(com - previous_com)),
         left_height_m=None if left_com is None else float(com[2] - left_com[2]),
         right_height_m=None if right_com is None else float(com[2] - right_com[2]),
+        bed_area_m2=bed_area(stone, fp.pose),
     )

@@ -20,13 +20,14 @@ from drystack import __version__
 from drystack.errors import DrystackError
 from drystack.feasible import FeasibleConfig, FeasiblePose, Region, feasible_poses, place
 from drystack.features import pose_features
-from drystack.geometry import rotation_angle, translation_distance
+from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Wall, supporters
+from drystack.verify import rebuild
 
 if TYPE_CHECKING:
     from drystack.parallel import CandidatePool
@@ -115,6 +116,33 @@ class PlannerConfig:
     verifying, against 4.75 / 4.25 / 2.25 / 0.25 (``results/wall-bedcentred.md``); off until
     seed 5 and the demo are measured with it.
 
+    With ``min_bed_m2`` (beyond the paper; None: off), a stone above the first course and
+    below the top one must also offer the course above a bed of at least that area
+    (:func:`~drystack.features.bed_area`, the flat part of its top), checked with Filter 1: the
+    default wall's third courses were chunky stones set on edge, whose ridged tops (0.8-4 cm^2
+    of bed, against 5-30 cm^2 in the courses below, seed 3) the fourth course's stones slid
+    off, thin slabs included. Asked of the first course too (5 cm^2), seed 4 laid a thin slab
+    as a corner, and Filter 4 (middles lower than the corners) then left no middle stone: 2
+    stones in that course. Off by default: with 5 cm^2 (and the rebuilt check below) seeds 1
+    and 4 built 5 4 2 0 and 5 4 3 0 against 5 4 1 0 and 5 4 1 0 without, and with
+    ``centre_on_bed`` too seeds 1, 3, 4 built 5 4 4 1, 5 4 0 2, 5 4 2 1 against 5 4 4 3,
+    5 4 1 0, 5 2 3 1 with ``centre_on_bed`` alone: the beds are not what starves the fourth
+    course; traced on seed 4, its candidates knock the second-course corner under them off
+    the wall (68 of 72 released over it fall with the placed stones dynamic, 41 with them
+    frozen).
+
+    With ``rebuilt_stand_s`` > 0 (beyond the paper; 0: off), a commit also fails
+    (``rebuilt``) unless the plan so far, the new stone included, stands when rebuilt from its
+    poses alone as ``drystack verify`` rebuilds it (:func:`~drystack.verify.rebuild`): for
+    ``rebuilt_stand_s`` with no stone more than ``rebuilt_tolerance_m`` from its planned pose.
+    The fresh check rebuilds the world from the stones' state, which has crept up to
+    ``plan_drift_m`` from the plan; with beds required (``min_bed_m2`` 5 cm^2 in every course
+    below the top, seed 1) a third-course stone that passed every check fell 9 cm when the
+    plan was rebuilt (``drystack verify`` failed; rebuilt to that stone, the plan moves 87 mm
+    in 2 s, to the stone before it 2.5 mm). Off by default: of the five walls planned with it
+    (and ``min_bed_m2``), four never failed it; on seed 3 (with ``centre_on_bed``) it failed 25
+    commits, and the third course got no stone (5 4 0 2). It costs about 1 s per commit.
+
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
     keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
@@ -146,9 +174,20 @@ class PlannerConfig:
     fit_bin_m: float = 0.002
     bed_margin_m: float = 0.02
     centre_on_bed: bool = False
+    min_bed_m2: float | None = None
+    rebuilt_stand_s: float = 0.0
+    rebuilt_tolerance_m: float = 0.005
 
     def to_json(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        # options added later and left off are not recorded, as before they existed: the
+        # settings' record (and the benchmarks' cache names hashed from it) stay those of
+        # plans made without them
+        if d["min_bed_m2"] is None:
+            del d["min_bed_m2"]
+        if d["rebuilt_stand_s"] == 0:
+            del d["rebuilt_stand_s"], d["rebuilt_tolerance_m"]
+        return d
 
 
 @dataclass
@@ -239,6 +278,8 @@ class WallPlanner:
                         for r in dict.fromkeys(regions)
                     ):
                         blocked.append(gaps[0])
+                if not self._course(course):
+                    break  # a course with no stone: nothing to lay the next one on
 
             self._report(len(self.steps), "done")
             drift = [
@@ -400,6 +441,7 @@ class WallPlanner:
             course=course,
             corner_heights_m=tuple(p.com[2] for p in self._course(course) if p.role == "corner"),
             course_line_m=line,
+            min_bed_m2=self.config.min_bed_m2 if 0 < course < self.wall.courses - 1 else None,
         )
         # Line 3 of Algorithm 3: a random stone; each stone is tried at most once per placement.
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
@@ -484,7 +526,7 @@ class WallPlanner:
     def _commit(self, stone: Stone, chosen: Candidate, course: int) -> str | None:
         """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
         returns None if kept, else the check it failed (``stand``, ``tilt``, ``load``,
-        ``fresh``, ``drift`` or ``bed``).
+        ``fresh``, ``drift``, ``rebuilt`` or ``bed``).
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -495,7 +537,8 @@ class WallPlanner:
         plan. It must also stand ``fresh_stand_s`` in a fresh copy of the world
         (:meth:`~drystack.physics.World.stands_rebuilt`). No
         placed stone's CoM (the new one's included) may then lie more than
-        ``plan_drift_m`` from its pose in the plan, and with ``bed_probes`` a stone below the
+        ``plan_drift_m`` from its pose in the plan; with ``rebuilt_stand_s`` the plan so far
+        must stand rebuilt from its poses (:meth:`_stands_as_planned`); and with ``bed_probes`` a stone below the
         top course must bear a probe stone (:func:`bears`, in a copy of the world). If
         unsound, the structure is restored as it was before the placement.
         """
@@ -554,6 +597,9 @@ class WallPlanner:
                 planned = {world.body_of(st.stone): st.pose for st in self.steps}
                 planned[body] = chosen.pose.pose
                 failure = None if world.held_still(planned, cfg.plan_drift_m) else "drift"
+            if failure is None and cfg.rebuilt_stand_s > 0:
+                kept = self._stands_as_planned(stone, chosen.pose.pose, course)
+                failure = None if kept else "rebuilt"
             if failure is None and cfg.bed_probes > 0 and course < self.wall.courses - 1:
                 failure = None if self._bears_next_course(stone, body) else "bed"
             if failure is None:
@@ -564,6 +610,22 @@ class WallPlanner:
         finally:
             world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
             world.remove_state(before)
+
+    def _stands_as_planned(self, stone: Stone, pose: Pose, course: int) -> bool:
+        """Whether the plan so far, with ``stone`` at ``pose``, stands for ``rebuilt_stand_s``
+        (no stone more than ``rebuilt_tolerance_m`` off its pose) rebuilt in a fresh world from
+        the poses alone, as :func:`~drystack.verify.verify` rebuilds a plan."""
+        cfg = self.config
+        steps = [*self.steps, Step(stone=stone.id, pose=pose, course=course)]
+        plan = Plan(target={}, stones={s.id: s for s in self.stones}, steps=steps, seed=self.seed)
+        with World(cfg.physics) as world:
+            bodies = rebuild(world, plan)
+            world.step(int(round(cfg.rebuilt_stand_s / cfg.physics.timestep_s)))
+            return all(
+                translation_distance(st.pose, world.pose(bodies[st.stone]))
+                <= cfg.rebuilt_tolerance_m
+                for st in steps
+            )
 
     def _bears_next_course(self, stone: Stone, body: int) -> bool:
         """Whether a remaining stone of median mass, released ``bed_probes`` times over the top

@@ -42,13 +42,16 @@ class PlacementContext:
     course, the CoM heights (m) of the course's corner stones placed so far, and the height
     (m) the course's tops are levelled to (None: no line; see
     :attr:`~drystack.planner.PlannerConfig.level_courses`), and the gap (x-range, m) the
-    stone is to close, if it is the last of its course (None: not known)."""
+    stone is to close, if it is the last of its course (None: not known), and the least bed
+    (m^2, :func:`~drystack.features.bed_area`) a pose must offer the course above (None: no
+    such limit; see :attr:`~drystack.planner.PlannerConfig.min_bed_m2`)."""
 
     role: str
     course: int = 0
     corner_heights_m: tuple[float, ...] = ()
     course_line_m: float | None = None
     closing_gap_m: tuple[float, float] | None = None
+    min_bed_m2: float | None = None
 
 
 @dataclass(frozen=True)
@@ -103,8 +106,11 @@ class WallFilter(Policy):
         levels = []
         f = [c.features for c in candidates]
         all_area = np.array([x.support_area_m2 for x in f])
-        # Filter 1: inward-sloping top surface.
-        idx = idx[[candidates[i].inward for i in idx]]
+        # Filter 1: inward-sloping top surface (and, beyond the paper, a bed for the next course).
+        keep = [candidates[i].inward for i in idx]
+        if context.min_bed_m2 is not None:
+            keep = [k and f[i].bed_area_m2 >= context.min_bed_m2 for k, i in zip(keep, idx)]
+        idx = idx[keep]
         sizes["X_F1"] = len(idx)
         levels.append(idx)
         # Filter 2: |n . v| at least the mean over X_F1.
