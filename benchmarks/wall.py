@@ -23,8 +23,8 @@ inward slope for through-stones as level across the wall, instead of by the side
 mid-plane a stone's CoM lies on (``Wall.through_fraction``), ``--centre-on-bed on`` releases the stones of upper courses
 over the middle of the bed below rather than the wall's axis (``PlannerConfig.centre_on_bed``),
 ``--fit-spans on`` turns the stones laid tight to fit their gaps (``Wall.fit_spans``),
-``--min-bed CM2`` asks each stone below the top course for a bed of that many cm^2 for the next
-course (``PlannerConfig.min_bed_m2``; 0: off), ``--rebuilt-stand S`` keeps a placement only if
+``--min-bed CM2`` asks each stone above the first course and below the top one for a bed of
+that many cm^2 for the next course (``PlannerConfig.min_bed_m2``; 0: off), ``--rebuilt-stand S`` keeps a placement only if
 the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt_stand_s``; 0: off).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
@@ -89,8 +89,9 @@ def settings(
     if centre_on_bed is not None and centre_on_bed != config.centre_on_bed:
         config = replace(config, centre_on_bed=centre_on_bed)
         name += "-bedcentred" if centre_on_bed else "-axis"
-    if min_bed_cm2 is not None and min_bed_cm2 / 1e4 != config.min_bed_m2:
-        config = replace(config, min_bed_m2=min_bed_cm2 / 1e4 if min_bed_cm2 > 0 else None)
+    min_bed_m2 = None if min_bed_cm2 is None else (min_bed_cm2 / 1e4 or None)
+    if min_bed_cm2 is not None and min_bed_m2 != config.min_bed_m2:
+        config = replace(config, min_bed_m2=min_bed_m2)
         name += f"-minbed{min_bed_cm2:g}"
     if rebuilt_s is not None and rebuilt_s != config.rebuilt_stand_s:
         config = replace(config, rebuilt_stand_s=rebuilt_s)

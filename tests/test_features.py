@@ -128,9 +128,7 @@ def test_a_flat_top_offers_its_whole_face_as_bed_and_a_ridge_none():
     edge = trimesh.transformations.rotation_matrix(np.radians(45), [1, 0, 0])
     assert bed_area(box, _as_in_file(box, edge)) == 0.0
     # a roof (triangular prism) ridge up: its faces average out level, but it offers no bed
-    roof = stone_from_mesh(
-        extruded([(0, 0), (0.06, 0), (0.03, 0.03)], [(0, 1, 2)], 0.08), "roof"
-    )
+    roof = stone_from_mesh(extruded([(0, 0), (0.06, 0), (0.03, 0.03)], [(0, 1, 2)], 0.08), "roof")
     up = trimesh.transformations.rotation_matrix(np.pi / 2, [1, 0, 0])  # outline y -> z
     assert bed_area(roof, _as_in_file(roof, up)) == 0.0
     _, slope = top_surface(roof, _as_in_file(roof, up))
@@ -138,3 +136,18 @@ def test_a_flat_top_offers_its_whole_face_as_bed_and_a_ridge_none():
     # upside down, its base is a 6 x 8 cm bed
     down = trimesh.transformations.rotation_matrix(-np.pi / 2, [1, 0, 0])
     assert bed_area(roof, _as_in_file(roof, down)) == pytest.approx(0.06 * 0.08, rel=1e-6)
+
+
+def test_a_bed_takes_the_points_within_its_gap_of_the_plane():
+    def box_with_a_low_corner(drop_m):
+        m = trimesh.creation.box([0.08, 0.06, 0.04])
+        v = np.array(m.vertices)
+        v[np.argmax(v.sum(axis=1))] -= [0.0, 0.0, drop_m]  # the top corner at +x, +y
+        return stone_from_mesh(trimesh.Trimesh(v, m.faces), "dented")
+
+    # 1 mm low: within the 2 mm gap, the whole top is bed; 3 mm low: only the other three
+    # corners' triangle, half of it
+    one = box_with_a_low_corner(0.001)
+    assert bed_area(one, _as_in_file(one)) == pytest.approx(0.08 * 0.06, rel=0.01)
+    three = box_with_a_low_corner(0.003)
+    assert bed_area(three, _as_in_file(three)) == pytest.approx(0.5 * 0.08 * 0.06, rel=0.01)

@@ -401,8 +401,12 @@ def test_the_rebuilt_check_keeps_a_plan_that_stands_and_not_one_that_falls():
     planner.steps = []  # as plan() starts
     assert planner._stands_as_planned(stones[0], on_ground, 0)
     planner.steps = [Step(stone="b0", pose=on_ground, course=0)]
-    # a second box laid on it, and one cantilevered off its end, which tips when rebuilt
+    # a second box laid on it, and one overhanging its end (CoM 1 cm past it), which tips
     assert planner._stands_as_planned(stones[1], Pose((0.05, 0.0, 0.06), flat.quat_xyzw), 1)
-    assert not planner._stands_as_planned(stones[1], Pose((0.13, 0.0, 0.06), flat.quat_xyzw), 1)
-    assert "rebuilt_stand_s" in PlannerConfig(rebuilt_stand_s=1.0).to_json()
-    assert "rebuilt_stand_s" not in PlannerConfig().to_json()  # off: recorded as before it existed
+    assert not planner._stands_as_planned(stones[1], Pose((0.10, 0.0, 0.06), flat.quat_xyzw), 1)
+    on = PlannerConfig(rebuilt_stand_s=1.0, min_bed_m2=0.0005).to_json()
+    assert {"rebuilt_stand_s", "rebuilt_tolerance_m", "min_bed_m2"} <= set(on)
+    # off, they are recorded as before they existed (the benchmarks' cache names stay the same)
+    assert not {"rebuilt_stand_s", "rebuilt_tolerance_m", "min_bed_m2"} & set(
+        PlannerConfig().to_json()
+    )

@@ -565,16 +565,17 @@ def build_parser() -> argparse.ArgumentParser:
         type=non_negative_float,
         default=(planner.min_bed_m2 or 0.0) * 1e4,
         metavar="CM2",
-        help="a stone below the top course must offer the next a flat bed of this many cm^2 "
-        "(checked with Filter 1; default 0: off)",
+        help="a stone above the first course and below the top one must offer the next a flat "
+        "bed of this many cm^2 (checked with Filter 1; default 0: off)",
     )
     wall.add_argument(
         "--rebuilt-stand",
         type=non_negative_float,
         default=planner.rebuilt_stand_s,
         metavar="S",
-        help="keep a placement only if the plan so far stands S seconds rebuilt from its poses "
-        f"in a fresh world, as drystack verify rebuilds it (default {planner.rebuilt_stand_s:g}; 0: off)",
+        help="keep a placement only if the plan so far stands S seconds rebuilt from its "
+        "poses in a fresh world, as drystack verify rebuilds it "
+        f"(default {planner.rebuilt_stand_s:g}; 0: off)",
     )
     wall.add_argument(
         "--load-test",

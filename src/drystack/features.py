@@ -17,8 +17,9 @@ Definitions the paper leaves open, closed here (DESIGN.md):
 - *Interlocking*: the number of placed stones the stone touches (the ground not counted).
 - *Bed* (beyond the paper): the area a flat stone laid on this one would rest on: over the
   near-level planes of the stone's convex hull (see :func:`bed_area`), the largest area of the
-  hull's points within a small gap of the plane. A ridge or a peak offers almost none, however
-  level its faces average out to (the top surface above reads a ridge as flat).
+  hull's points within a small gap of the plane. A ridge or a peak whose faces slope more than
+  20 deg offers none, however level its faces average out to (the top surface above reads such
+  a ridge as flat); on a shallower ridge it is the larger face.
 """
 
 from __future__ import annotations
@@ -26,7 +27,6 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 
 import numpy as np
-
 from scipy.spatial import ConvexHull, QhullError
 
 from drystack.feasible import FeasiblePose
@@ -103,12 +103,10 @@ def bed_area(
     depth = n[up] @ v.T - np.sum(n[up] * origin, axis=1)[:, None]
     best = 0.0
     for k, row in enumerate(depth):
-        near = v[row > -gap_m]
-        if len(near) < 3:
-            continue
+        near = v[row > -gap_m]  # the face's own vertices at least
         try:
             area = ConvexHull(near[:, :2]).volume / n[up[k], 2]
-        except QhullError:  # collinear: a ridge
+        except QhullError:  # a degenerate sliver
             continue
         best = max(best, float(area))
     return best

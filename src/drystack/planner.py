@@ -538,9 +538,10 @@ class WallPlanner:
         (:meth:`~drystack.physics.World.stands_rebuilt`). No
         placed stone's CoM (the new one's included) may then lie more than
         ``plan_drift_m`` from its pose in the plan; with ``rebuilt_stand_s`` the plan so far
-        must stand rebuilt from its poses (:meth:`_stands_as_planned`); and with ``bed_probes`` a stone below the
-        top course must bear a probe stone (:func:`bears`, in a copy of the world). If
-        unsound, the structure is restored as it was before the placement.
+        must stand rebuilt from its poses (:meth:`_stands_as_planned`); and with
+        ``bed_probes`` a stone below the top course must bear a probe stone (:func:`bears`, in a
+        copy of the world). If unsound, the structure is restored as it was before the
+        placement.
         """
         world = self.world
         cfg = self.config
