@@ -104,6 +104,10 @@ def test_verify_passes_a_stable_stack_and_fails_a_doctored_one(tmp_path):
     assert not report.passed
     worst = max(report.stones, key=lambda s: s.displacement_m)
     assert worst.stone == "b" and worst.displacement_m > 0.01
+    # it falls before the shake starts: that is no wall surviving a shake
+    fell = shake(bad, seconds=1.0)
+    assert fell.failed and fell.failure_time_s == 0.0 and fell.first_stone == "b"
+    assert not shake(good, seconds=1.0).failed
 
 
 def test_shake_fails_only_above_the_friction_limit():

@@ -113,8 +113,9 @@ class PlannerConfig:
     Traced on seed 1 with tight joints: the third course's stones lay up to 15 mm off the axis
     and the fourth's, released over it, slid off the far face. With it seeds 1-4 of the
     default wall built 4.8 / 3.8 / 3.0 / 1.0 stones per course (seed 1 complete), all
-    verifying, against 4.75 / 4.25 / 2.25 / 0.25 (``results/wall-bedcentred.md``); off until
-    seed 5 and the demo are measured with it.
+    verifying, against 4.75 / 4.25 / 2.25 / 0.25; off by default, since over seeds 1-6 it
+    built 4.5 / 4.0 / 2.7 / 1.0 against 4.5 / 4.3 / 2.2 / 0.8, and seed 6 failed verify
+    (``results/wall-bedcentred.md``, ``results/wall.md``).
 
     With ``min_bed_m2`` (beyond the paper; None: off), a stone above the first course and
     below the top one must also offer the course above a bed of at least that area

@@ -128,7 +128,10 @@ def shake(
 ) -> ShakeReport:
     """Rebuild ``plan``, then shake its base sideways: ``across`` the wall (y) or ``along`` it (x).
 
-    The excitation ramps in over its first period so that it starts without a jolt.
+    The excitation ramps in over its first period so that it starts without a jolt. A plan
+    that does not stand still before the shake (a stone already more than ``tolerance_m`` from
+    its planned pose after the 0.5 s it is given to settle) fails at 0 s: a wall that fell
+    does not survive a shake.
     """
     if direction not in ("across", "along"):
         raise ValueError("direction must be 'across' or 'along'")
@@ -138,6 +141,22 @@ def shake(
         bodies = rebuild(world, plan)
         world.step(int(round(0.5 / physics.timestep_s)))
         ref = {sid: world.pose(b) for sid, b in bodies.items()}
+        fallen = [
+            s.stone for s in plan.steps if translation_distance(s.pose, ref[s.stone]) > tolerance_m
+        ]
+        if fallen:
+            worst = max(translation_distance(s.pose, ref[s.stone]) for s in plan.steps)
+            return ShakeReport(
+                amplitude_m,
+                frequency_hz,
+                direction,
+                seconds,
+                tolerance_m,
+                True,
+                0.0,
+                fallen[0],
+                worst,
+            )
         dt = physics.timestep_s
         omega = 2 * np.pi * frequency_hz
         n = int(round(seconds / dt))
