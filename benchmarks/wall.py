@@ -9,7 +9,7 @@ already in results/wall-runs/ are not planned again.
                               [--plan-drift MM] [--max-trials N] [--level on|off]
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
                               [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
-                              [--rebuilt-stand S]
+                              [--rebuilt-stand S] [--orientations N]
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
@@ -25,7 +25,8 @@ over the middle of the bed below rather than the wall's axis (``PlannerConfig.ce
 ``--fit-spans on`` turns the stones laid tight to fit their gaps (``Wall.fit_spans``),
 ``--min-bed CM2`` asks each stone above the first course and below the top one for a bed of
 that many cm^2 for the next course (``PlannerConfig.min_bed_m2``; 0: off), ``--rebuilt-stand S`` keeps a placement only if
-the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt_stand_s``; 0: off).
+the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt_stand_s``; 0: off),
+``--orientations N`` releases N orientations per position (``FeasibleConfig.orientations_per_position``).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
@@ -71,6 +72,7 @@ def settings(
     fit_spans: bool | None = None,
     min_bed_cm2: float | None = None,
     rebuilt_s: float | None = None,
+    orientations: int | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -96,6 +98,10 @@ def settings(
     if rebuilt_s is not None and rebuilt_s != config.rebuilt_stand_s:
         config = replace(config, rebuilt_stand_s=rebuilt_s)
         name += f"-rebuilt{rebuilt_s:g}"
+    if orientations is not None and orientations != config.feasible.orientations_per_position:
+        feasible = replace(config.feasible, orientations_per_position=orientations)
+        config = replace(config, feasible=feasible)
+        name += f"-orient{orientations}"
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -192,6 +198,7 @@ def main() -> None:
     ap.add_argument("--fit-spans", choices=("on", "off"), default=None)
     ap.add_argument("--min-bed", type=non_negative_float, default=None, metavar="CM2")
     ap.add_argument("--rebuilt-stand", type=non_negative_float, default=None, metavar="S")
+    ap.add_argument("--orientations", type=positive_int, default=None, metavar="N")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -207,6 +214,7 @@ def main() -> None:
         None if args.fit_spans is None else args.fit_spans == "on",
         args.min_bed,
         args.rebuilt_stand,
+        args.orientations,
     )
     results = []
     seeds = args.seeds or range(args.first_seed, args.first_seed + args.walls)
