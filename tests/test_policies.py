@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from drystack.features import Features
 from drystack.policies import Candidate, PlacementContext, RandomPolicy, WallFilter
@@ -133,3 +134,5 @@ def test_filter_1_asks_for_a_bed_only_when_told_to():
     d = WallFilter().choose(cs, PlacementContext("middle", min_bed_m2=0.0005), RNG)
     assert d.sizes["X_F1"] == 1 and d.index == 1
     assert WallFilter().choose(cs, PlacementContext("middle"), RNG).sizes["X_F1"] == 2
+    with pytest.raises(ValueError, match="beds"):  # features measured without their beds
+        WallFilter().choose([cand(bed=None)], PlacementContext("middle", min_bed_m2=0.0005), RNG)

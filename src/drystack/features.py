@@ -45,7 +45,8 @@ class Features:
 
     ``top_normal`` (3,) and ``support_normal`` (3,) are unit vectors in the world frame;
     ``left_height_m``/``right_height_m`` are this stone's CoM height minus its left/right
-    course neighbour's (None without a neighbour); ``touching`` the placed bodies it touches.
+    course neighbour's (None without a neighbour); ``touching`` the placed bodies it touches;
+    ``bed_area_m2`` the bed it offers the next course (:func:`bed_area`; None where not asked).
     """
 
     com: tuple[float, float, float]
@@ -63,7 +64,7 @@ class Features:
     distance_to_previous_m: float | None
     left_height_m: float | None
     right_height_m: float | None
-    bed_area_m2: float = 0.0
+    bed_area_m2: float | None = None
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -148,6 +149,7 @@ def pose_features(
     right_com: np.ndarray | None = None,
     support: SupportConfig = SupportConfig(),
     world=None,
+    bed: bool = False,
 ) -> Features:
     """The features of a feasible pose.
 
@@ -159,6 +161,7 @@ def pose_features(
         support: how the support polygon is measured (contact points or geometry).
         world: the :class:`~drystack.physics.World` whose placed stones are the structure;
             needed for ``support.method == "geometric"``.
+        bed: also measure the bed the pose offers (:func:`bed_area`, a few ms a pose).
     """
     com = fp.pose.p
     if support.method == "geometric":
@@ -204,5 +207,5 @@ def pose_features(
         else float(np.linalg.norm(com - previous_com)),
         left_height_m=None if left_com is None else float(com[2] - left_com[2]),
         right_height_m=None if right_com is None else float(com[2] - right_com[2]),
-        bed_area_m2=bed_area(stone, fp.pose),
+        bed_area_m2=bed_area(stone, fp.pose) if bed else None,
     )

@@ -689,6 +689,7 @@ class WallPlanner:
                 right_com=None if right is None else np.array(right.com),
                 support=self.config.support,
                 world=self.world,
+                bed=self.config.min_bed_m2 is not None,
             )
             inward = self.wall.top_is_inward(
                 feats.top_normal,

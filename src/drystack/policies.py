@@ -109,7 +109,10 @@ class WallFilter(Policy):
         # Filter 1: inward-sloping top surface (and, beyond the paper, a bed for the next course).
         keep = [candidates[i].inward for i in idx]
         if context.min_bed_m2 is not None:
-            keep = [k and f[i].bed_area_m2 >= context.min_bed_m2 for k, i in zip(keep, idx)]
+            beds = [f[i].bed_area_m2 for i in idx]
+            if any(b is None for b in beds):
+                raise ValueError("min_bed_m2 needs the candidates' beds (pose_features(bed=True))")
+            keep = [k and b >= context.min_bed_m2 for k, b in zip(keep, beds)]
         idx = idx[keep]
         sizes["X_F1"] = len(idx)
         levels.append(idx)
