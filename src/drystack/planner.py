@@ -27,7 +27,7 @@ from drystack.policies import Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Wall, supporters
-from drystack.verify import rebuild
+from drystack.verify import verify
 
 if TYPE_CHECKING:
     from drystack.parallel import CandidatePool
@@ -616,18 +616,11 @@ class WallPlanner:
     def _stands_as_planned(self, stone: Stone, pose: Pose, course: int) -> bool:
         """Whether the plan so far, with ``stone`` at ``pose``, stands for ``rebuilt_stand_s``
         (no stone more than ``rebuilt_tolerance_m`` off its pose) rebuilt in a fresh world from
-        the poses alone, as :func:`~drystack.verify.verify` rebuilds a plan."""
+        the poses alone: :func:`~drystack.verify.verify` of the plan so far."""
         cfg = self.config
         steps = [*self.steps, Step(stone=stone.id, pose=pose, course=course)]
         plan = Plan(target={}, stones={s.id: s for s in self.stones}, steps=steps, seed=self.seed)
-        with World(cfg.physics) as world:
-            bodies = rebuild(world, plan)
-            world.step(int(round(cfg.rebuilt_stand_s / cfg.physics.timestep_s)))
-            return all(
-                translation_distance(st.pose, world.pose(bodies[st.stone]))
-                <= cfg.rebuilt_tolerance_m
-                for st in steps
-            )
+        return verify(plan, cfg.rebuilt_stand_s, cfg.rebuilt_tolerance_m, cfg.physics).passed
 
     def _bears_next_course(self, stone: Stone, body: int) -> bool:
         """Whether a remaining stone of median mass, released ``bed_probes`` times over the top
