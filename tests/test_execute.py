@@ -225,3 +225,16 @@ def test_replanning_measures_support_as_the_plan_was_planned():
     assert _support_config(Plan({}, {}, [], 0)).method == "contacts"  # a plan that says nothing
     foreign = Plan({}, {}, [], 0, parameters={"planner": {"support": {"method": "telepathy"}}})
     assert _support_config(foreign).method == "contacts"
+
+
+def test_replanning_lays_stones_as_the_plan_was_planned():
+    from drystack.execute import target_of
+    from drystack.targets import Wall
+
+    tight = Plan(Wall(joint_m=0.003).to_json() | {"type": "wall"}, {}, [], 0)
+    assert target_of(tight).joint_m == 0.003
+    loose = Plan(Wall(joint_m=None).to_json() | {"type": "wall"}, {}, [], 0)
+    assert target_of(loose).joint_m is None
+    # written before tight joints existed: its stones were released by their CoM
+    old = {k: v for k, v in Wall().to_json().items() if k != "joint_m"} | {"type": "wall"}
+    assert target_of(Plan(old, {}, [], 0)).joint_m is None

@@ -475,6 +475,10 @@ def target_of(plan: Plan) -> Wall | Tower | None:
     if cls is None:
         return None
     known = {f.name for f in fields(cls)}
+    if cls is Wall:
+        # a plan written before tight joints existed was planned with stones released by their
+        # CoM: re-planning it must not lay its stones tight
+        t.setdefault("joint_m", None)
     try:
         return cls(**{k: v for k, v in t.items() if k in known})
     except (TypeError, ValueError):
