@@ -141,26 +141,14 @@ def shake(
         bodies = rebuild(world, plan)
         world.step(int(round(0.5 / physics.timestep_s)))
         ref = {sid: world.pose(b) for sid, b in bodies.items()}
-        fallen = [
-            s.stone for s in plan.steps if translation_distance(s.pose, ref[s.stone]) > tolerance_m
-        ]
-        if fallen:
-            worst = max(translation_distance(s.pose, ref[s.stone]) for s in plan.steps)
-            return ShakeReport(
-                amplitude_m,
-                frequency_hz,
-                direction,
-                seconds,
-                tolerance_m,
-                True,
-                0.0,
-                fallen[0],
-                worst,
-            )
+        settled = {s.stone: translation_distance(s.pose, ref[s.stone]) for s in plan.steps}
+        fallen = [sid for sid, d in settled.items() if d > tolerance_m]
         dt = physics.timestep_s
         omega = 2 * np.pi * frequency_hz
-        n = int(round(seconds / dt))
+        n = 0 if fallen else int(round(seconds / dt))  # a fallen wall is not shaken
         worst, failed_at, first = 0.0, None, None
+        if fallen:
+            worst, failed_at, first = max(settled.values()), 0.0, fallen[0]
         for k in range(n):
             t = k * dt
             ramp = min(1.0, t * frequency_hz)
