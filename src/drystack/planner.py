@@ -121,8 +121,8 @@ class PlannerConfig:
     below the top one must also offer the course above a bed of at least that area
     (:func:`~drystack.features.bed_area`, the flat part of its top), checked with Filter 1: the
     default wall's third courses were chunky stones set on edge, whose ridged tops (0.8-4 cm^2
-    of bed, against 5-30 cm^2 in the courses below, seed 3) the fourth course's stones slid
-    off, thin slabs included. Asked of the first course too (5 cm^2), seed 4 laid a thin slab
+    of bed but one of 8, against 5-32 cm^2 in the courses below, seed 3) the fourth course's
+    stones slid off, thin slabs included. Asked of the first course too (5 cm^2), seed 4 laid a thin slab
     as a corner, and Filter 4 (middles lower than the corners) then left no middle stone: 2
     stones in that course. Off by default: with 5 cm^2 (and the rebuilt check below) seeds 1
     and 4 built 5 4 2 0 and 5 4 3 0 against 5 4 1 0 and 5 4 1 0 without, and with
