@@ -133,3 +133,15 @@ def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, 
     plan = json.loads((out / "plan.json").read_text())
     assert len(plan["steps"]) >= 2 and all(s["stone"].startswith("scan") for s in plan["steps"])
     assert plan["target"]["joint_m"] is None
+
+
+def test_wall_with_beds_asked_lays_the_middle_course_on_them(tmp_path):
+    out = tmp_path / "beds"
+    args = ["wall", "--generate", "shale:8", "--seed", "2", "--length", "0.2", "--courses", "3"]
+    args += ["--orientations", "2", "--max-trials", "2", "--min-bed", "6", "--out", str(out)]
+    assert main(args) == 0
+    steps = json.loads((out / "plan.json").read_text())["steps"]
+    middle = [s["features"]["bed_area_m2"] for s in steps if s["course"] == 1]
+    # without it this wall's second course has stones offering 5.2 and 5.8 cm^2; the first and
+    # top courses are not asked
+    assert middle and min(middle) >= 6e-4
