@@ -90,8 +90,8 @@ class PlannerConfig:
     walls failed verify.
 
     With ``level_courses`` (beyond the paper; a mason lays a course to a line), each course has
-    a line: the mean top of its corner stones placed so far (for its first corner, the bed
-    under it plus the median thickness of the remaining stones). A placement still draws its
+    a line: the mean top of its corner stones placed so far (for its first corner, the bed under
+    it plus the median thickness of the remaining stones). A placement still draws its
     ``max_trials`` stones at random (line 3 of Algorithm 3) but tries them in order of how
     nearly their thickness (smallest extent) fills the bed under the placement's region (the
     highest point of the courses below within ``bed_margin_m`` of it along the wall) up to that
@@ -100,12 +100,12 @@ class PlannerConfig:
     line (:attr:`~drystack.policies.PlacementContext.course_line_m`), so that the wall filter
     takes the pose of X_F5 whose top is nearest it rather than one at random. Over seeds 1-5 of
     the default wall with loose joints (``results/wall-loose.md``) levelled courses built 4.2 /
-    3.6 / 2.6 / 1.2 stones per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4
-    and 5 of 5 with random stones and poses (``level_courses=False``, ``results/wall-unlevelled.md``), whose walls
-    are columns of stones more than courses. Ordering all the remaining stones by fit
-    instead of the drawn ones (seeds 1 and 3, without the fresh check) tried the same few
-    stones first in every placement, stones that failed Filters 3-4 every time, and built
-    4 / 2 / 1 / 0 and 2 / 3 / 3 / 1 stones per course.
+    3.6 / 2.6 / 1.2 stones per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4 and
+    5 of 5 with random stones and poses (``level_courses=False``,
+    ``results/wall-unlevelled.md``), whose walls are columns of stones more than courses.
+    Ordering all the remaining stones by fit instead of the drawn ones (seeds 1 and 3, without
+    the fresh check) tried the same few stones first in every placement, stones that failed
+    Filters 3-4 every time, and built 4 / 2 / 1 / 0 and 2 / 3 / 3 / 1 stones per course.
 
     With ``centre_on_bed`` (beyond the paper; off by default) a placement above the first
     course releases its stones over the middle of the bed below (the course below's stones
@@ -117,20 +117,19 @@ class PlannerConfig:
     built 4.5 / 4.0 / 2.7 / 1.0 against 4.5 / 4.3 / 2.2 / 0.8, and seed 6 failed verify
     (``results/wall-bedcentred.md``, ``results/wall.md``).
 
-    With ``min_bed_m2`` (beyond the paper; None: off), a stone above the first course and
-    below the top one must also offer the course above a bed of at least that area
+    With ``min_bed_m2`` (beyond the paper; None: off), a stone above the first course and below
+    the top one must also offer the course above a bed of at least that area
     (:func:`~drystack.features.bed_area`, the flat part of its top), checked with Filter 1: the
     default wall's third courses were chunky stones set on edge, whose ridged tops (0.8-4 cm^2
     of bed but one of 8, against 5-32 cm^2 in the courses below, seed 3) the fourth course's
-    stones slid off, thin slabs included. Asked of the first course too (5 cm^2), seed 4 laid a thin slab
-    as a corner, and Filter 4 (middles lower than the corners) then left no middle stone: 2
-    stones in that course. Off by default: with 5 cm^2 (and the rebuilt check below) seeds 1
-    and 4 built 5 4 2 0 and 5 4 3 0 against 5 4 1 0 and 5 4 1 0 without, and with
+    stones slid off, thin slabs included. Asked of the first course too (5 cm^2), seed 4 laid a
+    thin slab as a corner, and Filter 4 (middles lower than the corners) then left no middle
+    stone: 2 stones in that course. Off by default: with 5 cm^2 (and the rebuilt check below)
+    seeds 1 and 4 built 5 4 2 0 and 5 4 3 0 against 5 4 1 0 and 5 4 1 0 without, and with
     ``centre_on_bed`` too seeds 1, 3, 4 built 5 4 4 1, 5 4 0 2, 5 4 2 1 against 5 4 4 3,
     5 4 1 0, 5 2 3 1 with ``centre_on_bed`` alone: the beds are not what starves the fourth
-    course; traced on seed 4, its candidates knock the second-course corner under them off
-    the wall (68 of 72 released over it fall with the placed stones dynamic, 41 with them
-    frozen).
+    course; traced on seed 4, its candidates knock the second-course corner under them off the
+    wall (68 of 72 released over it fall with the placed stones dynamic, 41 with them frozen).
 
     With ``rebuilt_stand_s`` > 0 (beyond the paper; 0: off), a commit also fails
     (``rebuilt``) unless the plan so far, the new stone included, stands when rebuilt from its
@@ -142,7 +141,9 @@ class PlannerConfig:
     plan was rebuilt (``drystack verify`` failed; rebuilt to that stone, the plan moves 87 mm
     in 2 s, to the stone before it 2.5 mm). Off by default: of the five walls planned with it
     (and ``min_bed_m2``), four never failed it; on seed 3 (with ``centre_on_bed``) it failed 25
-    commits, and the third course got no stone (5 4 0 2). It costs about 1 s per commit.
+    commits, and the third course got no stone (5 4 0 2). Two seconds do not catch every
+    marginal stone: the last stone of seed 6 with ``centre_on_bed`` stands 2 s rebuilt and
+    falls between 2 and 5 s. It costs about 1 s per commit.
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
