@@ -57,6 +57,28 @@ def test_static_and_dynamic_switch_keeps_true_mass_and_inertia():
         assert w.pose(b).position[2] < 0.19
 
 
+def test_a_moving_stone_made_static_stays_put_and_the_dynamic_ones_keep_moving():
+    """Bullet moves a static body by the velocity it had: frozen mid-fall, a stone went on
+    turning. Frozen, it stops; kept dynamic by set_dynamic_only, it moves on as it moved."""
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    other = stone_from_mesh(trimesh.creation.box([0.05, 0.05, 0.05]), "other")
+    with World() as w:
+        a = w.add_stone(box, Pose((0, 0, 0.2)))
+        b = w.add_stone(other, Pose((0.3, 0, 0.2)))
+        for body in (a, b):
+            w.pb.resetBaseVelocity(body, [0.1, 0, 0], [0, 0, 1.0], physicsClientId=w.client)
+        w.set_dynamic_only(frozenset({b}))
+        assert np.allclose(w.velocity(b)[0], [0.1, 0, 0]) and np.allclose(
+            w.velocity(b)[1], [0, 0, 1]
+        )
+        start = w.pose(a)
+        w.step(24)  # 0.1 s, before it lands
+        assert w.pose(b).position[0] == pytest.approx(0.31, abs=5e-4)  # it flew on
+        w.step(216)
+        assert translation_distance(start, w.pose(a)) == 0.0
+        assert rotation_angle(start, w.pose(a)) == 0.0
+
+
 def test_save_and_restore_state_is_exact():
     box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
     with World() as w:

@@ -305,12 +305,16 @@ class World:
         return self._static[body]
 
     def set_static(self, body: int, static: bool) -> None:
-        """Make a stone static (infinite mass) or dynamic with its true mass and inertia."""
+        """Make a stone static (infinite mass, at rest) or dynamic with its true mass and
+        inertia."""
         if self._static.get(body) == static:
             return
         stone = self._stones[body]
         if static:
             self.pb.changeDynamics(body, -1, mass=0.0, physicsClientId=self.client)
+            # Bullet keeps a static body's velocity and moves it by it, step after step: a
+            # stone toppling when frozen went on turning, 70 deg in a candidate's settling
+            self.zero_velocity(body)
         else:
             # Mass and inertia in one call: createMultiBody's inertia is a bounding-box guess.
             self.pb.changeDynamics(
@@ -324,8 +328,8 @@ class World:
         self._static[body] = static
 
     def set_dynamic_only(self, bodies: frozenset[int] | None) -> None:
-        """Make the placed stones in ``bodies`` dynamic and every other placed stone static;
-        ``None`` makes them all dynamic.
+        """Make the placed stones in ``bodies`` dynamic, moving as they moved, and every other
+        placed stone static, at rest; ``None`` makes them all dynamic.
 
         Every placed stone is switched to static and then, if in ``bodies``, back to dynamic, in
         creation order, whatever its state was. Switching only those that differ made a
@@ -335,17 +339,21 @@ class World:
         contact pairs, and a switch to the state a body is in does nothing.
         """
         placed = self.placed()
+        if bodies is None:
+            bodies = frozenset(placed)
+        # a switch to static stops a stone; those that end dynamic go on as they moved
+        moving = {b: self.velocity(b) for b in placed if b in bodies}
         # Make every stone dynamic first, so that each one really changes state when switched
         # to static, in creation order.
         for b in placed:
             self.set_static(b, False)
         for b in placed:
             self.set_static(b, True)
-        if bodies is None:
-            bodies = frozenset(placed)
         for b in placed:
             if b in bodies:
                 self.set_static(b, False)
+        for b, (v, w) in moving.items():
+            self.pb.resetBaseVelocity(b, v.tolist(), w.tolist(), physicsClientId=self.client)
 
     def aabb(self, body: int) -> tuple[np.ndarray, np.ndarray]:
         """The body's axis-aligned bounding box in the world, (min, max), m."""
