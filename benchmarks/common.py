@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from drystack import __version__
-from drystack.feasible import FeasibleConfig, sample_flat
+from drystack.feasible import FeasibleConfig, Region, feasible_poses, place, sample_flat
 from drystack.fileio import atomic_write_json
 from drystack.geometry import Pose
 from drystack.physics import World
@@ -48,6 +48,116 @@ def build_pile(
         world.step(240)
         bodies.append(b)
     return bodies
+
+
+STONE_PITCH_M = 0.09
+"""Centre-to-centre spacing of the stones of :func:`build_columns` along a course."""
+
+SLOT_TRIES = 3
+"""Stones :func:`build_columns` tries on a slot before it leaves the slot empty."""
+
+
+def build_columns(world: World, stones, ks: list[int], seed: int, courses: int = 2) -> dict:
+    """Standing wall-like structures of each of ``ks`` stones, as one structure grown from
+    the middle out: the snapshot (:meth:`drystack.physics.World.snapshot`) taken when it held
+    ``k`` stones, by ``k``. Columns of ``courses`` stones, :data:`STONE_PITCH_M` apart along x
+    (about the length of a long stone, each laid along the course), at x = 0, then -1, +1,
+    -2, +2 ... pitches, each column bottom up, so that every structure has the same middle,
+    where candidates are released, built of the same stones at the same poses, and only its
+    length grows with ``k``. (Courses laid over the joints of the course below were tried
+    first, with local dynamics before b352231 made frozen stones stop: their stones were
+    mostly rejected, as falling or as moving the stones under them. These structures measure
+    the cost of a candidate, not a bond.)
+
+    Each stone is put by Algorithm 1 itself: of the poses it accepts over its slot, the lowest
+    is placed, as :func:`drystack.feasible.place` replays it, and kept if the structure then
+    stands still (:func:`_stands`; a marginal stone spoils every candidate near it). A stone
+    that finds none or is not kept is set aside for the next one, and after
+    :data:`SLOT_TRIES` such stones the slot, and the rest of its column, stays empty, so
+    ``stones`` must hold spares. Before a snapshot, stones still creeping
+    (:func:`_creeping`) are taken away and others laid in their stead: with full dynamics
+    one creeping stone anywhere rejected every candidate as disturbing the structure.
+    """
+    config = FeasibleConfig(
+        grid_step_m=0.005,
+        orientations_per_position=8,
+        sampler="flat",
+        flat_yaw_spread_deg=15.0,
+        dynamics="local",
+    )
+    want, out, placed, tries = sorted(ks), {}, 0, 0
+    spare = iter(stones)
+    for j in (0, *(s * i for i in range(1, 10**6) for s in (-1, 1))):
+        x = STONE_PITCH_M * j
+        for _course in range(courses):
+            for _ in range(SLOT_TRIES):
+                stone = next(spare, None)
+                if stone is None:
+                    raise ValueError(f"{placed} stones placed of {want[-1]}: too few stones")
+                tries += 1
+                rng = np.random.default_rng([seed, tries])
+                run = feasible_poses(
+                    world, stone, Region(x - 0.01, x + 0.01, 0.0, 0.0), config, rng
+                )
+                if run.poses and _stands(
+                    world, stone, min(run.poses, key=lambda p: p.pose.p[2]), config
+                ):
+                    placed += 1
+                    break
+            else:
+                break  # the column stops here
+            if placed in want:
+                creeping = _creeping(world)
+                for b in creeping:  # taken away, and others laid in their stead
+                    world.park(b)
+                placed -= len(creeping)
+                if not creeping:
+                    out[placed] = world.snapshot()
+                    if placed == want[-1]:
+                        return out
+
+
+STAND_M = 0.0005
+"""How far (m) a stone added to a :func:`build_columns` structure, or one it touches, may move
+in its second second; if one moves more, the stone is taken away again."""
+
+
+def _stands(world: World, stone, pose, config: FeasibleConfig) -> bool:
+    """Place ``stone`` at ``pose`` and keep it if it then stands: after 1 s, a further second
+    moves neither it nor a stone it touches more than :data:`STAND_M`. (Asked of every stone,
+    one slowly creeping stone far away rejected every stone after it.) Otherwise the world is
+    put back as it was."""
+    state = world.save_state()
+    try:
+        place(world, stone, pose, config)
+        world.step(240)
+        body = world.body(stone)
+        near = [body, *(b for b in world.near(body, 0.001) if b in set(world.placed()))]
+        before = {b: world.pose(b).p for b in near}
+        world.step(240)
+        if max(np.linalg.norm(world.pose(b).p - p) for b, p in before.items()) <= STAND_M:
+            return True
+        world.restore_state(state)
+        world.park(body)
+        return False
+    finally:
+        world.remove_state(state)
+
+
+def _creeping(world: World) -> list[int]:
+    """The placed stones that a further second moves more than :data:`STAND_M` once the world
+    is rebuilt from their state (:meth:`~drystack.physics.World.refresh`, as the candidates'
+    worlds are: a stone held by the engine's warm start alone creeps there), the world put back
+    as it was then."""
+    world.refresh()
+    state = world.save_state()
+    try:
+        before = {b: world.pose(b).p for b in world.placed()}
+        world.step(240)
+        return [b for b, p in before.items() if np.linalg.norm(world.pose(b).p - p) > STAND_M]
+    finally:
+        world.restore_state(state)
+        world.remove_state(state)
 
 
 def settings_digest(settings: dict) -> str:

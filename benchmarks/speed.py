@@ -1,9 +1,16 @@
 """Speed benchmark (issue 7): Algorithm 1's candidates per second and acceptance on wall-like
 structures of K placed stones, full against local dynamics on the very same candidates (with
-how often they agree), for the paper's uniform orientations and the resting-orientation sampler;
-then whole walls, paper-faithful settings against fast ones, timed in the same run.
+how often they agree), for the paper's uniform orientations, the planner's flat ones and the
+resting-orientation sampler; then whole walls, paper-faithful settings against fast ones,
+timed in the same run.
 
-    python benchmarks/speed.py [--ks 5,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
+The structures of every K share their middle, where the candidates are released (two courses
+of stones grown outward from x = 0, :func:`common.build_columns`): a candidate's neighbourhood
+is the same and only the structure's size differs, which is what local dynamics claims not to
+pay for. (Until 2026-12-14 the structures grew taller with K and were dropped stones, most of
+which fell off the course below; see the history of results/speed.md.)
+
+    python benchmarks/speed.py [--ks 6,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
 
 Prints Markdown tables and writes results/speed.json and results/speed.md. Resumable: the
 candidate runs and every wall are kept in results/speed-runs/ and not run again.
@@ -13,17 +20,16 @@ from __future__ import annotations
 
 import argparse
 import json
-import math
 import time
 from dataclasses import replace
 
 import numpy as np
-from common import RESULTS, build_pile, print_table, settings_digest, write_result
+from common import RESULTS, build_columns, print_table, settings_digest, write_result
 
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
 from drystack.geometry import rotation_angle, translation_distance
-from drystack.physics import World
+from drystack.physics import Snapshot, World
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import generate_mesh
@@ -32,33 +38,33 @@ from drystack.support import SupportConfig
 from drystack.targets import Wall
 from drystack.verify import verify
 
-STONE_LENGTH_M = 0.08
+SPARE_STONES = 1.0
+"""Stones beyond K, per stone of K, offered to :func:`common.build_columns` (some find no
+pose)."""
 
 
-def structure_length(k: int) -> float:
-    """A wall-like structure of K stones: courses of max(5, ceil(K / 3)) stones (K = 40: three
-    courses of a 1.1 m wall)."""
-    return STONE_LENGTH_M * max(5, math.ceil(k / 3))
-
-
-def candidate_runs(stones, k: int, sampler: str, dynamics: str, n: int, seed: int):
-    """Algorithm 1 for four candidate stones over the middle of the top of a K-stone structure;
-    the same structure and candidates for every ``dynamics``."""
-    rng = np.random.default_rng([seed, k])
+def structures(structure_stones, candidates, ks, seed: int) -> dict:
+    """Standing structures of each K (:func:`common.build_columns`, two courses), the
+    candidate stones parked beside them, by K."""
     with World() as world:
-        for s in stones:
+        for s in [*structure_stones, *candidates]:
             world.body(s)
-        build_pile(world, stones, k, rng, length_m=structure_length(k))
-        world.step(480)
+        return build_columns(world, structure_stones, ks, seed)
+
+
+def candidate_runs(snapshot: Snapshot, stones: dict, candidates, k, sampler, dynamics, n, seed):
+    """Algorithm 1 for the ``candidates`` stones over the middle of the top of a structure
+    (of :func:`structures`); the same structure and candidates for every ``dynamics``."""
+    with World.from_snapshot(snapshot, stones) as world:
         config = FeasibleConfig(
             grid_step_m=0.02,
-            orientations_per_position=max(1, n // 16),
+            orientations_per_position=max(1, n // (4 * len(candidates))),
             sampler=sampler,
             dynamics=dynamics,
         )
         region = Region(-0.03, 0.03, 0.0, 0.0)
         runs = []
-        for j, c in enumerate(stones[-4:]):
+        for j, c in enumerate(candidates):
             runs.append(
                 feasible_poses(world, c, region, config, np.random.default_rng([seed, k, j]))
             )
@@ -104,13 +110,16 @@ def summary(runs) -> dict:
     }
 
 
-def candidates_section(stones, ks, n, seed):
+def candidates_section(structure_stones, candidates, ks, n, seed):
     rows, payload = [], []
-    for sampler in ("uniform", "resting"):
+    by_id = {s.id: s for s in [*structure_stones, *candidates]}
+    built = structures(structure_stones, candidates, ks, seed)
+    for sampler in ("uniform", "flat", "resting"):
         base = {}
         for k in ks:
-            full = candidate_runs(stones, k, sampler, "full", n, seed)
-            local = candidate_runs(stones, k, sampler, "local", n, seed)
+            args = (built[k], by_id, candidates, k, sampler)
+            full = candidate_runs(*args, "full", n, seed)
+            local = candidate_runs(*args, "local", n, seed)
             sf, sl, agree = summary(full), summary(local), agreement(full, local)
             base.setdefault("full", sf["ms_per_candidate"])
             base.setdefault("local", sl["ms_per_candidate"])
@@ -129,11 +138,13 @@ def candidates_section(stones, ks, n, seed):
                     f"{100 * sl['acceptance']:.0f} %",
                     f"{100 * agree['decisions_agree']:.1f} %",
                     f"{agree['both_accepted']}",
+                    f"{100 * agree['within_2mm_2deg']:.0f} %",
                     f"{agree['pose_diff_max_mm']:.2f} / {agree['angle_diff_max_deg']:.2f}",
                 ]
             )
     table = print_table(
-        "Algorithm 1 on wall-like structures of K stones: full vs local dynamics, same candidates",
+        "Algorithm 1 on wall-like structures of K stones with the same middle (two courses), "
+        "full vs local dynamics, same candidates",
         [
             "K",
             "sampler",
@@ -146,6 +157,7 @@ def candidates_section(stones, ks, n, seed):
             "accept local",
             "decisions agree",
             "both accepted",
+            "within 2 mm / 2 deg",
             "max pose diff mm / deg",
         ],
         rows,
@@ -270,7 +282,9 @@ def long_wall_section(seed: int, n_stones: int, budget: int):
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--ks", default="5,10,20,40")
+    # 6: the least that completes the candidates' neighbourhood (three columns of two); at 5
+    # the column beside the one they are released on is one stone high
+    ap.add_argument("--ks", default="6,10,20,40")
     ap.add_argument("--candidates", type=int, default=96, help="candidates per (K, sampler)")
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--walls", type=int, default=2, help="default walls per setting (0: none)")
@@ -284,8 +298,9 @@ def main() -> None:
     t0 = time.perf_counter()
     stones = [
         stone_from_mesh(generate_mesh("shale", args.seed, i), f"shale-{i:03d}")
-        for i in range(max(ks) + 4)
+        for i in range(int(max(ks) * (1 + SPARE_STONES)) + 4)
     ]
+    structure_stones, candidates = stones[:-4], stones[-4:]
     tables, payload = [], {}
     cached = RESULTS / "speed-runs" / f"candidates-{args.ks}-{args.candidates}-{args.seed}.json"
     if cached.exists():
@@ -293,7 +308,9 @@ def main() -> None:
         table, payload["candidates"] = kept["table"], kept["runs"]
         print(table)
     else:
-        table, payload["candidates"] = candidates_section(stones, ks, args.candidates, args.seed)
+        table, payload["candidates"] = candidates_section(
+            structure_stones, candidates, ks, args.candidates, args.seed
+        )
         atomic_write_json(cached, {"table": table, "runs": payload["candidates"]})
     tables.append(table)
     if args.walls:
