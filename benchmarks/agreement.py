@@ -17,7 +17,7 @@ import time
 import numpy as np
 from common import build_columns, print_table, write_result
 
-from drystack.feasible import FeasibleConfig, Region, _park, evaluate_starts, release_poses
+from drystack.feasible import FeasibleConfig, Region, evaluate_starts, release_poses
 from drystack.geometry import Pose
 from drystack.physics import World
 from drystack.stonegen import generate_mesh
@@ -31,7 +31,6 @@ def decisions(snapshot, stones, stone, starts, sampler: str, dynamics: str) -> s
     """The indices of ``starts`` that Algorithm 1 accepts on the structure of ``snapshot``."""
     config = FeasibleConfig(sampler=sampler, dynamics=dynamics)
     with World.from_snapshot(snapshot, stones) as world:
-        _park(world, stone)
         return {p.index for p in evaluate_starts(world, stone, starts, config).poses}
 
 
@@ -65,8 +64,7 @@ def main() -> None:
                 config = FeasibleConfig(
                     grid_step_m=0.02, orientations_per_position=per_position, sampler=sampler
                 )
-                with World.from_snapshot(built[k], by_id) as world:
-                    _park(world, c)
+                with World.from_snapshot(built[k], by_id) as world:  # the stone lies parked
                     starts = release_poses(
                         world,
                         c,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import itertools
 import json
 import platform
 import sys
@@ -87,7 +88,7 @@ def build_columns(world: World, stones, ks: list[int], seed: int, courses: int =
     )
     want, out, placed, tries = sorted(ks), {}, 0, 0
     spare = iter(stones)
-    for j in (0, *(s * i for i in range(1, 10**6) for s in (-1, 1))):
+    for j in itertools.chain([0], (s * i for i in itertools.count(1) for s in (-1, 1))):
         x = STONE_PITCH_M * j
         for _course in range(courses):
             for _ in range(SLOT_TRIES):
@@ -132,7 +133,8 @@ def _stands(world: World, stone, pose, config: FeasibleConfig) -> bool:
         place(world, stone, pose, config)
         world.step(240)
         body = world.body(stone)
-        near = [body, *(b for b in world.near(body, 0.001) if b in set(world.placed()))]
+        placed = set(world.placed())
+        near = [body, *(b for b in world.near(body, 0.001) if b in placed)]
         before = {b: world.pose(b).p for b in near}
         world.step(240)
         if max(np.linalg.norm(world.pose(b).p - p) for b, p in before.items()) <= STAND_M:
