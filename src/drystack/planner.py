@@ -129,7 +129,8 @@ class PlannerConfig:
     ``centre_on_bed`` too seeds 1, 3, 4 built 5 4 4 1, 5 4 0 2, 5 4 2 1 against 5 4 4 3,
     5 4 1 0, 5 2 3 1 with ``centre_on_bed`` alone: the beds are not what starves the fourth
     course; traced on seed 4, its candidates knock the second-course corner under them off the
-    wall (68 of 72 released over it fall with the placed stones dynamic, 41 with them frozen).
+    wall (68 of 72 released over it fall with the placed stones dynamic, 41 with them frozen,
+    measured before frozen stones were made to stop).
 
     With ``rebuilt_stand_s`` > 0 (beyond the paper; 0: off), a commit also fails
     (``rebuilt``) unless the plan so far, the new stone included, stands when rebuilt from its
