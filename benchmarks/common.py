@@ -135,9 +135,9 @@ def _stands(world: World, stone, pose, config: FeasibleConfig) -> bool:
         body = world.body(stone)
         placed = set(world.placed())
         near = [body, *(b for b in world.near(body, 0.001) if b in placed)]
-        before = {b: world.pose(b).p for b in near}
+        before = {b: world.pose(b) for b in near}
         world.step(240)
-        if max(np.linalg.norm(world.pose(b).p - p) for b, p in before.items()) <= STAND_M:
+        if world.held_still(before, STAND_M):
             return True
         world.restore_state(state)
         world.park(body)
