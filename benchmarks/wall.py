@@ -9,7 +9,10 @@ already in results/wall-runs/ are not planned again.
                               [--plan-drift MM] [--max-trials N] [--level on|off]
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
                               [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
-                              [--rebuilt-stand S] [--orientations N]
+                              [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG]
+                              [--course-retries N]
+
+A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
 With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
 ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
@@ -26,7 +29,10 @@ over the middle of the bed below rather than the wall's axis (``PlannerConfig.ce
 ``--min-bed CM2`` asks each stone above the first course and below the top one for a bed of
 that many cm^2 for the next course (``PlannerConfig.min_bed_m2``; 0: off), ``--rebuilt-stand S`` keeps a placement only if
 the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt_stand_s``; 0: off),
-``--orientations N`` releases N orientations per position (``FeasibleConfig.orientations_per_position``).
+``--orientations N`` releases N orientations per position (``FeasibleConfig.orientations_per_position``),
+``--yaw-spread DEG`` turns each stone's longest axis to within DEG of the wall's (stretchers;
+``FeasibleConfig.flat_yaw_spread_deg``, 180: any yaw), ``--course-retries N`` lets the planner go
+back a course up to N times when a course is left short (``PlannerConfig.course_retries``).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
@@ -73,6 +79,8 @@ def settings(
     min_bed_cm2: float | None = None,
     rebuilt_s: float | None = None,
     orientations: int | None = None,
+    yaw_spread: float | None = None,
+    course_retries: int | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -102,6 +110,13 @@ def settings(
         feasible = replace(config.feasible, orientations_per_position=orientations)
         config = replace(config, feasible=feasible)
         name += f"-orient{orientations}"
+    if yaw_spread is not None and yaw_spread != config.feasible.flat_yaw_spread_deg:
+        feasible = replace(config.feasible, flat_yaw_spread_deg=yaw_spread)
+        config = replace(config, feasible=feasible)
+        name += f"-yaw{yaw_spread:g}"
+    if course_retries is not None and course_retries != config.course_retries:
+        config = replace(config, course_retries=course_retries)
+        name += f"-retries{course_retries}"
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -199,6 +214,8 @@ def main() -> None:
     ap.add_argument("--min-bed", type=non_negative_float, default=None, metavar="CM2")
     ap.add_argument("--rebuilt-stand", type=non_negative_float, default=None, metavar="S")
     ap.add_argument("--orientations", type=positive_int, default=None, metavar="N")
+    ap.add_argument("--yaw-spread", type=non_negative_float, default=None, metavar="DEG")
+    ap.add_argument("--course-retries", type=non_negative_int, default=None, metavar="N")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -215,7 +232,11 @@ def main() -> None:
         args.min_bed,
         args.rebuilt_stand,
         args.orientations,
+        args.yaw_spread,
+        args.course_retries,
     )
+    if args.stones != 24:
+        name += f"-stones{args.stones}"
     results = []
     seeds = args.seeds or range(args.first_seed, args.first_seed + args.walls)
     for seed in seeds:

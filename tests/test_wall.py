@@ -410,3 +410,42 @@ def test_the_rebuilt_check_keeps_a_plan_that_stands_and_not_one_that_falls():
     assert not {"rebuilt_stand_s", "rebuilt_tolerance_m", "min_bed_m2"} & set(
         PlannerConfig().to_json()
     )
+
+
+class _NoSecondCourse(Policy):
+    """The wall filter, except that it chooses nothing in the second course."""
+
+    name = "no-second-course"
+
+    def choose(self, candidates, context, rng):
+        from drystack.policies import WallFilter
+
+        if context.course == 1:
+            return Decision(None, {"X_F": len(candidates)})
+        return WallFilter().choose(candidates, context, rng)
+
+
+def test_a_short_course_sends_the_planner_back_to_plan_the_course_below_again(shale_stones):
+    """With course retries, a course left with fewer than min_course_stones stones makes the
+    planner restore the wall as it was before the course below and plan that course again
+    (up to the budget); the plan kept is the best attempt, whole and standing."""
+    from dataclasses import replace
+
+    wall = replace(WALL, length_m=0.14, courses=2)
+    config = replace(CONFIG, max_trials=2, course_retries=1)
+    plan = plan_wall(shale_stones, wall, _NoSecondCourse(), config, seed=4)
+    retries = plan.metrics["course_retries"]
+    assert [r["course"] for r in retries] == [0]
+    # the first course was planned twice, each time from the empty ground
+    firsts = [r for r in plan.metrics["placements"] if r["course"] == 0 and r["role"] == "corner"]
+    assert len(firsts) == 2 * 2
+    # the plan is one attempt's first course: no stone twice, every stone placed or left
+    placed = [s.stone for s in plan.steps]
+    assert len(set(placed)) == len(placed) and {s.course for s in plan.steps} == {0}
+    assert sorted(placed + plan.unplaced) == sorted(s.id for s in shale_stones)
+    assert len(placed) >= retries[0]["stones_per_course"][0] > 0
+    assert verify(plan, seconds=1.0, tolerance_m=0.01).passed
+    again = plan_wall(shale_stones, wall, _NoSecondCourse(), config, seed=4)
+    assert [(s.stone, s.pose) for s in again.steps] == [(s.stone, s.pose) for s in plan.steps]
+    # off by default, and then not recorded among the settings
+    assert "course_retries" not in PlannerConfig().to_json()

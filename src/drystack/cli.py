@@ -305,6 +305,7 @@ def cmd_wall(args) -> int:
         centre_on_bed=args.centre_on_bed,
         min_bed_m2=args.min_bed / 1e4 if args.min_bed > 0 else None,
         rebuilt_stand_s=args.rebuilt_stand,
+        course_retries=args.course_retries,
     )
     policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
@@ -340,6 +341,11 @@ def cmd_wall(args) -> int:
         f"{m['candidates']} candidates ({100 * m['feasible'] / max(1, m['candidates']):.0f} % feasible), "
         f"{m['planning_seconds']:.0f} s planning ({m['seconds_per_stone']:.1f} s per stone)"
     )
+    for r in m.get("course_retries", []):
+        console.print(
+            f"went back to plan course {r['course'] + 1} again "
+            f"(the courses had {' '.join(map(str, r['stones_per_course']))} stones)"
+        )
     for p in paths.values():
         console.print(f"wrote {p}")
     return 0
@@ -626,6 +632,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="lay each course to a line: try the stones whose thickness fills the bed up to the "
         "course's corner tops first, and take the pose whose top is nearest it (off: random "
         f"stones and poses, the paper; default {'on' if planner.level_courses else 'off'})",
+    )
+    wall.add_argument(
+        "--course-retries",
+        type=non_negative_int,
+        metavar="N",
+        default=planner.course_retries,
+        help=f"when a course is left with fewer than {planner.min_course_stones} stones, go back "
+        "and plan the course below again, up to N times in all; the best attempt is kept "
+        f"(default {planner.course_retries})",
     )
     wall.add_argument(
         "--max-commits",

@@ -226,6 +226,12 @@ class World:
             raise
         return world
 
+    def restore(self, snapshot: Snapshot) -> None:
+        """Every stone back in its state in ``snapshot``, a :meth:`snapshot` of this world
+        (poses, velocities, static flags; what the engine carries beyond them is not restored:
+        :meth:`refresh` drops it)."""
+        self._apply(snapshot)
+
     def _apply(self, snapshot: Snapshot) -> None:
         pb, c = self.pb, self.client
         for (sid, _, p, q, v, w, static), b in zip(snapshot.rows, self._stones):

@@ -21,7 +21,7 @@ from drystack.errors import DrystackError
 from drystack.feasible import FeasibleConfig, FeasiblePose, Region, feasible_poses, place
 from drystack.features import pose_features
 from drystack.geometry import Pose, rotation_angle, translation_distance
-from drystack.physics import PhysicsConfig, World
+from drystack.physics import PhysicsConfig, Snapshot, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone
@@ -146,6 +146,22 @@ class PlannerConfig:
     marginal stone: the last stone of seed 6 with ``centre_on_bed`` stands 2 s rebuilt and
     falls between 2 and 5 s. It costs about 1 s per commit.
 
+    With ``course_retries`` > 0 (beyond the paper; 0: off), a course above the first left with
+    fewer than ``min_course_stones`` stones sends the planner back: the world and the plan are
+    restored as they were before the course below was begun, and both are planned again (the
+    random stream goes on, so other stones and poses are drawn), up to ``course_retries`` times
+    in all. A course whose new attempt comes out worse than an earlier one (fewer courses with
+    ``min_course_stones``, then fewer stones, up to that course) goes back to the earlier one.
+    Each retry is recorded in the plan's metrics (``course_retries``). What starves the top
+    course is the beds the one below leaves, and they show as dead ends only once the course
+    above is tried on them. Off by default: with 3 retries seeds 1 and 3 of the default wall
+    built 5 / 4 / 4 / 2 and 5 / 4 / 5 / 1 stones per course, both verifying, against 5 / 4 / 1 /
+    0 and 5 / 4 / 5 / 1 without, in 4307 and 4154 s (two walls planned at a time, the machine
+    losing two thirds of its CPU time to steal; ``results/wall-retries3.md``) against 1095 and
+    1145 s without (``results/wall.md``, an earlier session): on seed 3 the
+    third course was planned four times (5, 4, 4, 4 stones) and the fourth got 1, 0, 0 and 0
+    stones on them, so the first attempt was kept.
+
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
     keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
@@ -180,6 +196,8 @@ class PlannerConfig:
     min_bed_m2: float | None = None
     rebuilt_stand_s: float = 0.0
     rebuilt_tolerance_m: float = 0.005
+    min_course_stones: int = 3
+    course_retries: int = 0
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -190,6 +208,8 @@ class PlannerConfig:
             del d["min_bed_m2"]
         if d["rebuilt_stand_s"] == 0:
             del d["rebuilt_stand_s"], d["rebuilt_tolerance_m"]
+        if d["course_retries"] == 0:
+            del d["course_retries"], d["min_course_stones"]
         return d
 
 
@@ -206,6 +226,18 @@ class PlacementRecord:
     line_m: float | None = None
     need_m: float | None = None
     span_m: float | None = None
+
+
+@dataclass(frozen=True)
+class _Saved:
+    """The planner's state at one moment, to go back to: the world's stones, what is placed,
+    the steps, the stones left, and where each course so far began."""
+
+    snapshot: Snapshot
+    placed: dict
+    steps: list
+    remaining: list
+    starts: dict
 
 
 class WallPlanner:
@@ -252,37 +284,7 @@ class WallPlanner:
             self.placed: dict[int, PlacedStone] = {}
             self.steps: list[Step] = []
             expected = self._expected_stones()
-            for course in range(wall.courses):
-                for side in ("left", "right"):
-                    self._report(expected, f"course {course + 1}: {side} corner")
-                    self._place(
-                        course,
-                        "corner",
-                        wall.corner_region(side, self._outermost(course - 1, side)),
-                    )
-                blocked: list[tuple[float, float]] = []
-                while self.remaining:
-                    gaps = [
-                        g
-                        for g in wall.gaps(self._course(course))
-                        if not any(_overlaps(g, b) for b in blocked)
-                    ]
-                    if not gaps:
-                        break
-                    self._report(expected, f"course {course + 1}: middle")
-                    # Close the gap from one end, else from the other, before giving it up.
-                    first = ("left", "right")[len(self._course(course)) % 2]
-                    regions = [
-                        wall.middle_region(gaps[0], s)
-                        for s in (first, "right" if first == "left" else "left")
-                    ]
-                    if all(
-                        self._place(course, "middle", r, gaps[0]) is None
-                        for r in dict.fromkeys(regions)
-                    ):
-                        blocked.append(gaps[0])
-                if not self._course(course):
-                    break  # a course with no stone: nothing to lay the next one on
+            self._plan_courses(expected)
 
             self._report(len(self.steps), "done")
             drift = [
@@ -309,6 +311,8 @@ class WallPlanner:
             "planning_seconds": seconds,
             "seconds_per_stone": seconds / max(1, len(self.steps)),
             "placements_attempted": len(self.records),
+            # each time the planner went back a course: which, and the courses it left
+            "course_retries": self.retries,
             "placements_failed": sum(r.step is None for r in self.records),
             "trials": len(trials),
             "candidates": sum(t["candidates"] for t in trials),
@@ -347,6 +351,92 @@ class WallPlanner:
             metrics=metrics,
             unplaced=[s.id for s in self.remaining],
         )
+
+    def _plan_courses(self, expected: int) -> None:
+        """Algorithm 2's courses, going back a course when one is left short (see
+        :class:`PlannerConfig`, ``course_retries``)."""
+        cfg, wall = self.config, self.wall
+        budget = cfg.course_retries
+        self.starts: dict[int, _Saved] = {}
+        best: dict[int, tuple[tuple[int, int], _Saved]] = {}
+        self.retries: list[dict] = []
+        course = 0
+        while course < wall.courses:
+            self.starts[course] = self._save()
+            self._plan_course(course, expected)
+            score = self._score(course)
+            if course in best and best[course][0] > score:
+                self._restore(best[course][1])  # an earlier attempt did better
+            elif course not in best or score > best[course][0]:
+                best[course] = (score, self._save())
+            n = len(self._course(course))
+            if 0 < course and n < cfg.min_course_stones and budget > 0:
+                budget -= 1
+                self.retries.append(
+                    {
+                        "course": course - 1,
+                        "stones_per_course": [len(self._course(c)) for c in range(course + 1)],
+                    }
+                )
+                self._restore(self.starts[course - 1])
+                course -= 1
+                continue
+            if n == 0:
+                break  # a course with no stone: nothing to lay the next one on
+            course += 1
+
+    def _plan_course(self, course: int, expected: int) -> None:
+        """One course of Algorithm 2: its two corners, then the middle until no gap is left."""
+        wall = self.wall
+        for side in ("left", "right"):
+            self._report(expected, f"course {course + 1}: {side} corner")
+            self._place(
+                course, "corner", wall.corner_region(side, self._outermost(course - 1, side))
+            )
+        blocked: list[tuple[float, float]] = []
+        while self.remaining:
+            gaps = [
+                g
+                for g in wall.gaps(self._course(course))
+                if not any(_overlaps(g, b) for b in blocked)
+            ]
+            if not gaps:
+                break
+            self._report(expected, f"course {course + 1}: middle")
+            # Close the gap from one end, else from the other, before giving it up.
+            first = ("left", "right")[len(self._course(course)) % 2]
+            regions = [
+                wall.middle_region(gaps[0], s)
+                for s in (first, "right" if first == "left" else "left")
+            ]
+            if all(
+                self._place(course, "middle", r, gaps[0]) is None for r in dict.fromkeys(regions)
+            ):
+                blocked.append(gaps[0])
+
+    def _score(self, course: int) -> tuple[int, int]:
+        """How good the wall is up to ``course``: the stones counted up to
+        ``min_course_stones`` a course, then all its stones."""
+        per = [len(self._course(c)) for c in range(course + 1)]
+        return sum(min(n, self.config.min_course_stones) for n in per), sum(per)
+
+    def _save(self) -> _Saved:
+        return _Saved(
+            self.world.snapshot(),
+            dict(self.placed),
+            list(self.steps),
+            list(self.remaining),
+            dict(self.starts),
+        )
+
+    def _restore(self, saved: _Saved) -> None:
+        """The world and the plan as they were when ``saved`` was taken (the random stream
+        goes on: what is planned again differs)."""
+        self.world.restore(saved.snapshot)
+        self.placed = dict(saved.placed)
+        self.steps = list(saved.steps)
+        self.remaining = list(saved.remaining)
+        self.starts = dict(saved.starts)
 
     def _expected_stones(self) -> int:
         mean_len = float(np.mean([s.extents_m[0] for s in self.stones]))
