@@ -10,7 +10,7 @@ already in results/wall-runs/ are not planned again.
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
                               [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG]
-                              [--course-retries N]
+                              [--course-retries N] [--max-tilt DEG]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
@@ -32,7 +32,9 @@ the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt
 ``--orientations N`` releases N orientations per position (``FeasibleConfig.orientations_per_position``),
 ``--yaw-spread DEG`` turns each stone's longest axis to within DEG of the wall's (stretchers;
 ``FeasibleConfig.flat_yaw_spread_deg``, 180: any yaw), ``--course-retries N`` lets the planner go
-back a course up to N times when a course is left short (``PlannerConfig.course_retries``).
+back a course up to N times when a course is left short (``PlannerConfig.course_retries``),
+``--max-tilt DEG`` keeps below the top course only poses whose thinnest extent is within DEG of
+vertical (``PlannerConfig.max_bed_tilt_deg``).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
@@ -81,6 +83,7 @@ def settings(
     orientations: int | None = None,
     yaw_spread: float | None = None,
     course_retries: int | None = None,
+    max_tilt: float | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -117,6 +120,9 @@ def settings(
     if course_retries is not None and course_retries != config.course_retries:
         config = replace(config, course_retries=course_retries)
         name += f"-retries{course_retries}"
+    if max_tilt is not None and max_tilt != config.max_bed_tilt_deg:
+        config = replace(config, max_bed_tilt_deg=max_tilt)
+        name += f"-tilt{max_tilt:g}"
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -216,6 +222,7 @@ def main() -> None:
     ap.add_argument("--orientations", type=positive_int, default=None, metavar="N")
     ap.add_argument("--yaw-spread", type=non_negative_float, default=None, metavar="DEG")
     ap.add_argument("--course-retries", type=non_negative_int, default=None, metavar="N")
+    ap.add_argument("--max-tilt", type=non_negative_float, default=None, metavar="DEG")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -234,6 +241,7 @@ def main() -> None:
         args.orientations,
         args.yaw_spread,
         args.course_retries,
+        args.max_tilt,
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

@@ -436,16 +436,45 @@ def test_a_short_course_sends_the_planner_back_to_plan_the_course_below_again(sh
     plan = plan_wall(shale_stones, wall, _NoSecondCourse(), config, seed=4)
     retries = plan.metrics["course_retries"]
     assert [r["course"] for r in retries] == [0]
-    # the first course was planned twice, each time from the empty ground
-    firsts = [r for r in plan.metrics["placements"] if r["course"] == 0 and r["role"] == "corner"]
-    assert len(firsts) == 2 * 2
-    # the plan is one attempt's first course: no stone twice, every stone placed or left
-    placed = [s.stone for s in plan.steps]
-    assert len(set(placed)) == len(placed) and {s.course for s in plan.steps} == {0}
-    assert sorted(placed + plan.unplaced) == sorted(s.id for s in shale_stones)
-    assert len(placed) >= retries[0]["stones_per_course"][0] > 0
+    # the placements: course 0, course 1 (nothing), course 0 again from the empty ground,
+    # course 1 again
+    runs: list[list[dict]] = []
+    for r in plan.metrics["placements"]:
+        if not runs or runs[-1][0]["course"] != r["course"]:
+            runs.append([])
+        runs[-1].append(r)
+    assert [run[0]["course"] for run in runs] == [0, 1, 0, 1]
+    assert [r["role"] for r in runs[2][:2]] == ["corner", "corner"]
+    assert not any(r["placed"] for r in runs[1] + runs[3])
+    first, second = ([r["placed"] for r in run if r["placed"]] for run in (runs[0], runs[2]))
+    assert retries[0]["stones_per_course"] == [len(first), 0]
+    # the plan is the better attempt's first course (the later one on a tie), in its order
+    kept = first if len(first) > len(second) else second
+    assert [s.stone for s in plan.steps] == kept and {s.course for s in plan.steps} == {0}
+    assert sorted(kept + plan.unplaced) == sorted(s.id for s in shale_stones)
+    # the planner's world was restored with it: its stones lie where the plan puts them
+    assert plan.metrics["max_settling_m"] < 0.005
     assert verify(plan, seconds=1.0, tolerance_m=0.01).passed
     again = plan_wall(shale_stones, wall, _NoSecondCourse(), config, seed=4)
     assert [(s.stone, s.pose) for s in again.steps] == [(s.stone, s.pose) for s in plan.steps]
     # off by default, and then not recorded among the settings
     assert "course_retries" not in PlannerConfig().to_json()
+
+
+def test_bed_tilt_is_the_angle_of_a_slabs_thinnest_extent_from_vertical():
+    import trimesh
+    from scipy.spatial.transform import Rotation
+
+    from drystack.geometry import Pose
+    from drystack.planner import bed_tilt_deg
+    from drystack.stones import stone_from_mesh
+
+    slab = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.02]), "slab")
+    for angle in (0.0, 10.0, 45.0, 90.0, 170.0):
+        q = Rotation.from_euler("x", angle, degrees=True).as_quat()
+        pose = Pose((0.1, 0.0, 0.05), tuple(q))
+        # face up or face down is the same bed
+        assert bed_tilt_deg(slab, pose) == pytest.approx(min(angle, 180.0 - angle), abs=1e-6)
+    # turning it about the vertical does not tilt it
+    q = Rotation.from_euler("z", 70.0, degrees=True).as_quat()
+    assert bed_tilt_deg(slab, Pose((0, 0, 0), tuple(q))) == pytest.approx(0.0, abs=1e-6)

@@ -306,6 +306,7 @@ def cmd_wall(args) -> int:
         min_bed_m2=args.min_bed / 1e4 if args.min_bed > 0 else None,
         rebuilt_stand_s=args.rebuilt_stand,
         course_retries=args.course_retries,
+        max_bed_tilt_deg=args.max_bed_tilt,
     )
     policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
@@ -641,6 +642,14 @@ def build_parser() -> argparse.ArgumentParser:
         help=f"when a course is left with fewer than {planner.min_course_stones} stones, go back "
         "and plan the course below again, up to N times in all; the best attempt is kept "
         f"(default {planner.course_retries})",
+    )
+    wall.add_argument(
+        "--max-bed-tilt",
+        type=non_negative_float,
+        metavar="DEG",
+        default=planner.max_bed_tilt_deg,
+        help="below the top course, keep only poses whose thinnest extent stands within DEG of "
+        "vertical (default: any)",
     )
     wall.add_argument(
         "--max-commits",

@@ -150,17 +150,31 @@ class PlannerConfig:
     fewer than ``min_course_stones`` stones sends the planner back: the world and the plan are
     restored as they were before the course below was begun, and both are planned again (the
     random stream goes on, so other stones and poses are drawn), up to ``course_retries`` times
-    in all. A course whose new attempt comes out worse than an earlier one (fewer courses with
-    ``min_course_stones``, then fewer stones, up to that course) goes back to the earlier one.
-    Each retry is recorded in the plan's metrics (``course_retries``). What starves the top
+    in all. The course planned again is kept as it comes; once the course above it is planned
+    on it, the wall up to there is compared with the best attempt at that course so far (by its
+    stones counted up to ``min_course_stones`` a course, then all its stones), and goes back to
+    that attempt if it is worse. Each retry is recorded in the plan's metrics
+    (``course_retries``: the course planned again, the stones per course of the attempt that
+    sent the planner back, and whether that attempt was kept); the placements of abandoned
+    attempts stay in ``placements``. What starves the top
     course is the beds the one below leaves, and they show as dead ends only once the course
-    above is tried on them. Off by default: with 3 retries seeds 1 and 3 of the default wall
-    built 5 / 4 / 4 / 2 and 5 / 4 / 5 / 1 stones per course, both verifying, against 5 / 4 / 1 /
+    above is tried on them. Off by default. Measured with an earlier rule (commit a8747bd) that judged
+    the course planned again by itself, and so mostly planned only the short course again on
+    the same bed: with 3 retries seeds 1 and 3 of the default wall built 5 / 4 / 4 / 2 and 5 / 4 / 5 / 1 stones per course, both verifying, against 5 / 4 / 1 /
     0 and 5 / 4 / 5 / 1 without, in 4307 and 4154 s (two walls planned at a time, the machine
-    losing two thirds of its CPU time to steal; ``results/wall-retries3.md``) against 1095 and
+    losing two thirds of its CPU time to steal; ``results/wall-retries3-a8747bd.md``) against 1095 and
     1145 s without (``results/wall.md``, an earlier session): on seed 3 the
-    third course was planned four times (5, 4, 4, 4 stones) and the fourth got 1, 0, 0 and 0
-    stones on them, so the first attempt was kept.
+    third course was planned again three times (4 stones each, against 5, so the first attempt
+    was restored each time) and the fourth got 1, 0, 0 and 0 stones on the first.
+
+    With ``max_bed_tilt_deg`` (beyond the paper; None: off), a stone below the top course is
+    kept only in poses whose thinnest extent stands within that angle of vertical
+    (:func:`bed_tilt_deg`), before Filter 1: the default wall's third courses were chunky stones
+    settled on edge, whose ridged tops Filter 1 reads as flat (the up-facing faces' normals of
+    a ridge average to vertical) and the fourth course's stones fall off. Off by default: with
+    20 deg seeds 1 and 3 built 4 / 5 / 1 / 0 and 5 / 4 / 1 / 0 stones per course against
+    5 / 4 / 1 / 0 and 5 / 4 / 5 / 1 without (``results/wall-tilt20.md``): the third course
+    then got one stone.
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
@@ -198,6 +212,7 @@ class PlannerConfig:
     rebuilt_tolerance_m: float = 0.005
     min_course_stones: int = 3
     course_retries: int = 0
+    max_bed_tilt_deg: float | None = None
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -210,6 +225,8 @@ class PlannerConfig:
             del d["rebuilt_stand_s"], d["rebuilt_tolerance_m"]
         if d["course_retries"] == 0:
             del d["course_retries"], d["min_course_stones"]
+        if d["max_bed_tilt_deg"] is None:
+            del d["max_bed_tilt_deg"]
         return d
 
 
@@ -311,7 +328,7 @@ class WallPlanner:
             "planning_seconds": seconds,
             "seconds_per_stone": seconds / max(1, len(self.steps)),
             "placements_attempted": len(self.records),
-            # each time the planner went back a course: which, and the courses it left
+            # each time the planner went back a course: which, and the attempt it left
             "course_retries": self.retries,
             "placements_failed": sum(r.step is None for r in self.records),
             "trials": len(trials),
@@ -322,7 +339,8 @@ class WallPlanner:
             "max_settling_m": max((d for d, _ in drift), default=0.0),
             "max_settling_rad": max((a for _, a in drift), default=0.0),
             "settling_m": [d for d, _ in drift],
-            # every call of Algorithm 3: per trial, the stone and what became of its candidates
+            # every call of Algorithm 3, those of attempts given up by going back a course
+            # included: per trial, the stone and what became of its candidates
             "placements": [
                 {
                     "course": r.course,
@@ -361,23 +379,29 @@ class WallPlanner:
         best: dict[int, tuple[tuple[int, int], _Saved]] = {}
         self.retries: list[dict] = []
         course = 0
+        pending: int | None = None  # the course whose shortness sent the planner back
         while course < wall.courses:
             self.starts[course] = self._save()
             self._plan_course(course, expected)
-            score = self._score(course)
-            if course in best and best[course][0] > score:
-                self._restore(best[course][1])  # an earlier attempt did better
-            elif course not in best or score > best[course][0]:
-                best[course] = (score, self._save())
+            attempt = [len(self._course(c)) for c in range(course + 1)]
+            kept = True
+            # A course planned again because the one above was short is kept as it comes: it
+            # is judged with the course above it, once that is planned on it.
+            if pending is None or course >= pending:
+                score = self._score(course)
+                if course in best and best[course][0] > score:
+                    self._restore(best[course][1])  # an earlier attempt did better
+                    kept = False
+                elif course not in best or score > best[course][0]:
+                    best[course] = (score, self._save())
+                pending = None
             n = len(self._course(course))
             if 0 < course and n < cfg.min_course_stones and budget > 0:
                 budget -= 1
                 self.retries.append(
-                    {
-                        "course": course - 1,
-                        "stones_per_course": [len(self._course(c)) for c in range(course + 1)],
-                    }
+                    {"course": course - 1, "stones_per_course": attempt, "attempt_kept": kept}
                 )
+                pending = course if pending is None else max(pending, course)
                 self._restore(self.starts[course - 1])
                 course -= 1
                 continue
@@ -753,6 +777,9 @@ class WallPlanner:
         course_stones = self._course(course)
         tol = np.radians(self.config.flat_tolerance_deg)
         out = []
+        max_tilt = self.config.max_bed_tilt_deg
+        if max_tilt is not None and course < self.wall.courses - 1:
+            poses = [fp for fp in poses if bed_tilt_deg(stone, fp.pose) <= max_tilt]
         for fp in poses:
             world_hull = fp.pose.apply(hull)
             if not self.wall.admits(fp, world_hull, course, self.placed, self.world.ground):
@@ -804,6 +831,15 @@ class WallPlanner:
         """Placed stones are dynamic and settle a little under new ones: keep their records current."""
         for b, p in list(self.placed.items()):
             self.placed[b] = self._placed_stone(b, p.stone_id, p.course, p.role)
+
+
+def bed_tilt_deg(stone: Stone, pose: Pose) -> float:
+    """How far (deg) the stone's thinnest extent stands from vertical at ``pose``: 0 for a
+    slab lying flat, 90 for one on edge."""
+    v = stone.vertices
+    axis = np.zeros(3)
+    axis[int(np.argmin(v.max(axis=0) - v.min(axis=0)))] = 1.0
+    return float(np.degrees(np.arccos(min(1.0, abs(pose.rotation.apply(axis)[2])))))
 
 
 def fit_bin(stone: Stone, need_m: float, bin_m: float, span_m: float | None = None) -> int:
