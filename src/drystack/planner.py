@@ -165,7 +165,8 @@ class PlannerConfig:
     losing two thirds of its CPU time to steal; ``results/wall-retries3-a8747bd.md``) against 1095 and
     1145 s without (``results/wall.md``, an earlier session): on seed 3 the
     third course was planned again three times (4 stones each, against 5, so the first attempt
-    was restored each time) and the fourth got 1, 0, 0 and 0 stones on the first.
+    was restored each time) and the fourth got 1, 0, 0 and 0 stones on the first. With the rule above and one retry,
+    seeds 1 and 3 built 5 / 4 / 3 / 0 and 5 / 4 / 5 / 1 (``results/wall-retries1.md``).
 
     With ``max_bed_tilt_deg`` (beyond the paper; None: off), a stone below the top course is
     kept only in poses whose thinnest extent stands within that angle of vertical
