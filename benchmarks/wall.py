@@ -99,48 +99,50 @@ def settings(
     if fit_spans is not None and fit_spans != wall.fit_spans:
         wall = replace(wall, fit_spans=fit_spans)
         name += "-spans" if fit_spans else "-anyspan"
-    if centre_on_bed is not None and centre_on_bed != config.centre_on_bed:
-        config = replace(config, centre_on_bed=centre_on_bed)
-        name += "-bedcentred" if centre_on_bed else "-axis"
+    if centre_on_bed is not None:
+        config, name = _override(
+            config,
+            name,
+            "centre_on_bed",
+            centre_on_bed,
+            "-bedcentred" if centre_on_bed else "-axis",
+        )
     min_bed_m2 = None if min_bed_cm2 is None else (min_bed_cm2 / 1e4 or None)
     if min_bed_cm2 is not None and min_bed_m2 != config.min_bed_m2:
         config = replace(config, min_bed_m2=min_bed_m2)
         name += f"-minbed{min_bed_cm2:g}"
-    if rebuilt_s is not None and rebuilt_s != config.rebuilt_stand_s:
-        config = replace(config, rebuilt_stand_s=rebuilt_s)
-        name += f"-rebuilt{rebuilt_s:g}"
-    if orientations is not None and orientations != config.feasible.orientations_per_position:
-        feasible = replace(config.feasible, orientations_per_position=orientations)
-        config = replace(config, feasible=feasible)
-        name += f"-orient{orientations}"
-    if yaw_spread is not None and yaw_spread != config.feasible.flat_yaw_spread_deg:
-        feasible = replace(config.feasible, flat_yaw_spread_deg=yaw_spread)
-        config = replace(config, feasible=feasible)
-        name += f"-yaw{yaw_spread:g}"
-    if course_retries is not None and course_retries != config.course_retries:
-        config = replace(config, course_retries=course_retries)
-        name += f"-retries{course_retries}"
-    if max_tilt is not None and max_tilt != config.max_bed_tilt_deg:
-        config = replace(config, max_bed_tilt_deg=max_tilt)
-        name += f"-tilt{max_tilt:g}"
+    config, name = _override(config, name, "rebuilt_stand_s", rebuilt_s, "-rebuilt{:g}")
+    feasible, name = _override(
+        config.feasible, name, "orientations_per_position", orientations, "-orient{}"
+    )
+    feasible, name = _override(feasible, name, "flat_yaw_spread_deg", yaw_spread, "-yaw{:g}")
+    config = replace(config, feasible=feasible)
+    config, name = _override(config, name, "course_retries", course_retries, "-retries{}")
+    config, name = _override(config, name, "max_bed_tilt_deg", max_tilt, "-tilt{:g}")
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
         config = replace(config, plan_drift_m=drift_mm / 1000 if drift_mm > 0 else None)
         name += f"-drift{drift_mm:g}"
-    if max_trials is not None and max_trials != config.max_trials:
-        config = replace(config, max_trials=max_trials)
-        name += f"-trials{max_trials}"
-    if fresh_s is not None and fresh_s != config.fresh_stand_s:
-        config = replace(config, fresh_stand_s=fresh_s)
-        name += f"-fresh{fresh_s:g}"
-    if level is not None and level != config.level_courses:
-        config = replace(config, level_courses=level)
-        name += "-level" if level else "-unlevelled"
+    config, name = _override(config, name, "max_trials", max_trials, "-trials{}")
+    config, name = _override(config, name, "fresh_stand_s", fresh_s, "-fresh{:g}")
+    if level is not None:
+        config, name = _override(
+            config, name, "level_courses", level, "-level" if level else "-unlevelled"
+        )
     if support is not None and support != config.support.method:
         config = replace(config, support=SupportConfig(method=support))
         name += f"-{support}"
     return name, config, wall
+
+
+def _override(settings, name: str, field: str, value, suffix: str):
+    """``settings`` (a frozen dataclass) with ``field`` set to ``value`` and ``name`` with
+    ``suffix.format(value)``; both as they are when ``value`` is None or already the field's
+    value."""
+    if value is None or value == getattr(settings, field):
+        return settings, name
+    return replace(settings, **{field: value}), name + suffix.format(value)
 
 
 def run_one(

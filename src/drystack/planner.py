@@ -150,23 +150,24 @@ class PlannerConfig:
     fewer than ``min_course_stones`` stones sends the planner back: the world and the plan are
     restored as they were before the course below was begun, and both are planned again (the
     random stream goes on, so other stones and poses are drawn), up to ``course_retries`` times
-    in all. The course planned again is kept as it comes; once the course above it is planned
-    on it, the wall up to there is compared with the best attempt at that course so far (by its
+    in all. The course planned again is kept as it comes; once the course above it is planned on
+    it, the wall up to there is compared with the best attempt at that course so far (by its
     stones counted up to ``min_course_stones`` a course, then all its stones), and goes back to
     that attempt if it is worse. Each retry is recorded in the plan's metrics
     (``course_retries``: the course planned again, the stones per course of the attempt that
     sent the planner back, and whether that attempt was kept); the placements of abandoned
-    attempts stay in ``placements``. What starves the top
-    course is the beds the one below leaves, and they show as dead ends only once the course
-    above is tried on them. Off by default. Measured with an earlier rule (commit a8747bd) that judged
-    the course planned again by itself, and so mostly planned only the short course again on
-    the same bed: with 3 retries seeds 1 and 3 of the default wall built 5 / 4 / 4 / 2 and 5 / 4 / 5 / 1 stones per course, both verifying, against 5 / 4 / 1 /
-    0 and 5 / 4 / 5 / 1 without, in 4307 and 4154 s (two walls planned at a time, the machine
-    losing two thirds of its CPU time to steal; ``results/wall-retries3-a8747bd.md``) against 1095 and
-    1145 s without (``results/wall.md``, an earlier session): on seed 3 the
-    third course was planned again three times (4 stones each, against 5, so the first attempt
-    was restored each time) and the fourth got 1, 0, 0 and 0 stones on the first. With the rule above and one retry,
-    seeds 1 and 3 built 5 / 4 / 3 / 0 and 5 / 4 / 5 / 1 (``results/wall-retries1.md``).
+    attempts stay in ``placements``. What starves the top course is the beds the one below
+    leaves, and they show as dead ends only once the course above is tried on them. Off by
+    default. Measured with an earlier rule (commit a8747bd) that judged the course planned again
+    by itself, and so mostly planned only the short course again on the same bed: with 3 retries
+    seeds 1 and 3 of the default wall built 5 / 4 / 4 / 2 and 5 / 4 / 5 / 1 stones per course,
+    both verifying, against 5 / 4 / 1 / 0 and 5 / 4 / 5 / 1 without, in 4307 and 4154 s (two
+    walls planned at a time, the machine losing two thirds of its CPU time to steal;
+    ``results/wall-retries3-a8747bd.md``) against 1095 and 1145 s without (``results/wall.md``,
+    an earlier session): on seed 3 the third course was planned again three times (4 stones
+    each, against 5, so the first attempt was restored each time) and the fourth got 1, 0, 0 and
+    0 stones on the first. With the rule above and one retry, seeds 1 and 3 built 5 / 4 / 3 / 0
+    and 5 / 4 / 5 / 1 (``results/wall-retries1.md``).
 
     With ``max_bed_tilt_deg`` (beyond the paper; None: off), a stone below the top course is
     kept only in poses whose thinnest extent stands within that angle of vertical
