@@ -390,7 +390,7 @@ class WallPlanner:
             # A course planned again because the one above was short is kept as it comes: it
             # is judged with the course above it, once that is planned on it.
             if pending is None or course >= pending:
-                score = self._score(course)
+                score = self._score(attempt)
                 if course in best and best[course][0] > score:
                     self._restore(best[course][1])  # an earlier attempt did better
                     kept = False
@@ -440,11 +440,10 @@ class WallPlanner:
             ):
                 blocked.append(gaps[0])
 
-    def _score(self, course: int) -> tuple[int, int]:
-        """How good the wall is up to ``course``: the stones counted up to
+    def _score(self, per_course: list[int]) -> tuple[int, int]:
+        """How good a wall of ``per_course`` stones per course is: its stones counted up to
         ``min_course_stones`` a course, then all its stones."""
-        per = [len(self._course(c)) for c in range(course + 1)]
-        return sum(min(n, self.config.min_course_stones) for n in per), sum(per)
+        return sum(min(n, self.config.min_course_stones) for n in per_course), sum(per_course)
 
     def _save(self) -> _Saved:
         return _Saved(
