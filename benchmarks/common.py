@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import hashlib
+import importlib.metadata
 import itertools
 import json
 import platform
@@ -14,7 +15,7 @@ import numpy as np
 
 from drystack import __version__
 from drystack.feasible import FeasibleConfig, Region, feasible_poses, place, sample_flat
-from drystack.fileio import atomic_write_json
+from drystack.fileio import atomic_write_json, atomic_write_text
 from drystack.geometry import Pose
 from drystack.physics import World
 
@@ -178,6 +179,27 @@ def print_table(title: str, header: list[str], rows: list[list]) -> str:
     return text
 
 
+RESULT_LIBRARIES = ("pybullet", "numpy", "scipy", "trimesh", "coacd")
+
+
+def _version(distribution: str) -> str | None:
+    try:
+        return importlib.metadata.version(distribution)
+    except importlib.metadata.PackageNotFoundError:
+        return None
+
+
+def _cpu_model() -> str:
+    """The CPU's model name (Linux), else the platform's processor string."""
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor()
+
+
 def write_result(name: str, payload: dict, table: str) -> Path:
     RESULTS.mkdir(parents=True, exist_ok=True)
     meta = {
@@ -185,9 +207,13 @@ def write_result(name: str, payload: dict, table: str) -> Path:
         "python": sys.version.split()[0],
         "machine": platform.machine(),
         "processor": platform.processor(),
+        "cpu": _cpu_model(),
+        # the planner's outcomes are chaotic in the last bits of the physics: the same seed
+        # plans the same wall on the same machine and libraries, not across them
+        "libraries": {name: _version(name) for name in RESULT_LIBRARIES},
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
         "command": " ".join(["python", *sys.argv]),
     }
     path = atomic_write_json(RESULTS / f"{name}.json", {"meta": meta, **payload})
-    (RESULTS / f"{name}.md").write_text(table + "\n\nCommand: `" + meta["command"] + "`\n")
+    atomic_write_text(RESULTS / f"{name}.md", table + "\n\nCommand: `" + meta["command"] + "`\n")
     return path

@@ -1,7 +1,7 @@
 """Speed benchmark (issue 7): Algorithm 1's candidates per second and acceptance on wall-like
 structures of K placed stones, full against local dynamics on the very same candidates (with
-how often they agree), for the paper's uniform orientations, the planner's flat ones and the
-resting-orientation sampler; then whole walls, paper-faithful settings against fast ones,
+how often they agree), for the paper's uniform orientations, the planner's flat ones, the
+resting-orientation sampler and flat ones screened for support; then whole walls, paper-faithful settings against fast ones,
 timed in the same run.
 
 The structures of every K share their middle, where the candidates are released (two courses
@@ -52,15 +52,29 @@ def structures(structure_stones, candidates, ks, seed: int) -> dict:
         return build_columns(world, structure_stones, ks, seed)
 
 
+SAMPLERS = {
+    # label: (orientation sampler, screen factor)
+    "uniform": ("uniform", 1),
+    "flat": ("flat", 1),
+    "resting": ("resting", 1),
+    "flat, screened x4": ("flat", 4),
+    "flat, screened x8": ("flat", 8),
+}
+"""The orientation samplers compared; a screened one draws that many times the orientations
+and releases those that promise the best support (``FeasibleConfig.screen_factor``)."""
+
+
 def candidate_runs(snapshot: Snapshot, stones: dict, candidates, k, sampler, dynamics, n, seed):
     """Algorithm 1 for the ``candidates`` stones over the middle of the top of a structure
     (of :func:`structures`); the same structure and candidates for every ``dynamics``."""
+    orientations, screen = SAMPLERS[sampler]
     with World.from_snapshot(snapshot, stones) as world:
         config = FeasibleConfig(
             grid_step_m=0.02,
             orientations_per_position=max(1, n // (4 * len(candidates))),
-            sampler=sampler,
+            sampler=orientations,
             dynamics=dynamics,
+            screen_factor=screen,
         )
         region = Region(-0.03, 0.03, 0.0, 0.0)
         runs = []
@@ -114,7 +128,7 @@ def candidates_section(structure_stones, candidates, ks, n, seed):
     rows, payload = [], []
     by_id = {s.id: s for s in [*structure_stones, *candidates]}
     built = structures(structure_stones, candidates, ks, seed)
-    for sampler in ("uniform", "flat", "resting"):
+    for sampler in SAMPLERS:
         base = {}
         for k in ks:
             args = (built[k], by_id, candidates, k, sampler)
@@ -302,7 +316,12 @@ def main() -> None:
     ]
     structure_stones, candidates = stones[:-4], stones[-4:]
     tables, payload = [], {}
-    cached = RESULTS / "speed-runs" / f"candidates-{args.ks}-{args.candidates}-{args.seed}.json"
+    samplers = settings_digest(SAMPLERS)  # a changed set of samplers is run again
+    cached = (
+        RESULTS
+        / "speed-runs"
+        / f"candidates-{args.ks}-{args.candidates}-{args.seed}-{samplers}.json"
+    )
     if cached.exists():
         kept = json.loads(cached.read_text())
         table, payload["candidates"] = kept["table"], kept["runs"]

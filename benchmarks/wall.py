@@ -10,7 +10,7 @@ already in results/wall-runs/ are not planned again.
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
                               [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG]
-                              [--course-retries N] [--max-tilt DEG]
+                              [--course-retries N] [--max-tilt DEG] [--screen F]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
@@ -34,7 +34,8 @@ the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt
 ``FeasibleConfig.flat_yaw_spread_deg``, 180: any yaw), ``--course-retries N`` lets the planner go
 back a course up to N times when a course is left short (``PlannerConfig.course_retries``),
 ``--max-tilt DEG`` keeps below the top course only poses whose thinnest extent is within DEG of
-vertical (``PlannerConfig.max_bed_tilt_deg``).
+vertical (``PlannerConfig.max_bed_tilt_deg``), ``--screen F`` draws F times the orientations
+and releases those that promise the best support (``FeasibleConfig.screen_factor``).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
@@ -84,6 +85,7 @@ def settings(
     yaw_spread: float | None = None,
     course_retries: int | None = None,
     max_tilt: float | None = None,
+    screen: int | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -116,6 +118,7 @@ def settings(
         config.feasible, name, "orientations_per_position", orientations, "-orient{}"
     )
     feasible, name = _override(feasible, name, "flat_yaw_spread_deg", yaw_spread, "-yaw{:g}")
+    feasible, name = _override(feasible, name, "screen_factor", screen, "-screen{}")
     config = replace(config, feasible=feasible)
     config, name = _override(config, name, "course_retries", course_retries, "-retries{}")
     config, name = _override(config, name, "max_bed_tilt_deg", max_tilt, "-tilt{:g}")
@@ -225,6 +228,7 @@ def main() -> None:
     ap.add_argument("--yaw-spread", type=non_negative_float, default=None, metavar="DEG")
     ap.add_argument("--course-retries", type=non_negative_int, default=None, metavar="N")
     ap.add_argument("--max-tilt", type=non_negative_float, default=None, metavar="DEG")
+    ap.add_argument("--screen", type=positive_int, default=None, metavar="F")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -244,6 +248,7 @@ def main() -> None:
         args.yaw_spread,
         args.course_retries,
         args.max_tilt,
+        args.screen,
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

@@ -1,5 +1,8 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
+from scipy.spatial.transform import Rotation
 
 from drystack.feasible import FeasibleConfig, Region, feasible_poses, place
 from drystack.geometry import rotation_angle, translation_distance
@@ -198,3 +201,69 @@ def test_reseeding_releases_a_stone_again_where_it_came_to_rest():
     extra = [p for p in again.poses if p.index >= 27]
     assert len(extra) >= len(first.settled) // 2
     assert all(p.touching == frozenset({ground}) for p in extra)
+
+
+def test_hull_margin_is_the_distance_to_the_nearest_edge_inside_and_negative_outside():
+    from drystack.feasible import _hull_margin
+
+    square = np.array([[0, 0], [0.04, 0], [0.04, 0.02], [0, 0.02], [0.02, 0.01]])
+    assert _hull_margin(np.array([0.02, 0.01]), square) == pytest.approx(0.01)
+    assert _hull_margin(np.array([0.035, 0.01]), square) == pytest.approx(0.005)
+    assert _hull_margin(np.array([0.05, 0.01]), square) == pytest.approx(-0.01)
+    assert _hull_margin(np.zeros(2), square[:2]) == -np.inf  # two points span no area
+    assert _hull_margin(np.zeros(2), np.array([[0, 0], [1, 1], [2, 2.0]])) == -np.inf
+
+
+def test_support_margin_of_a_box_is_its_overlap_with_the_box_below():
+    """A flat box over a flat box: the points within the gap are those over the lower box, so
+    the margin is the distance from the CoM to the nearer edge of the overlap; with the CoM
+    beyond the lower box's edge it is negative (the stone would tip off)."""
+    import trimesh
+
+    from drystack.feasible import _park, support_margins
+    from drystack.geometry import Pose
+    from drystack.stones import stone_from_mesh
+
+    base = stone_from_mesh(trimesh.creation.box([0.10, 0.10, 0.04]), "base")
+    top = stone_from_mesh(trimesh.creation.box([0.08, 0.04, 0.02]), "top")
+    config = FeasibleConfig(screen_gap_m=0.002, screen_grid_m=0.001)
+    with World() as w:
+        w.add_stone(base, Pose.from_rotation([0.0, 0.0, 0.02], Rotation.identity()), static=True)
+        _park(w, top)
+        xy = np.array([[0.0, 0.0], [0.03, 0.0], [0.07, 0.0]])
+        m = support_margins(w, top, xy, Rotation.identity(len(xy)), config)
+    # centred: the whole underside bears, 2 cm to its long sides; 3 cm along: the overlap
+    # runs to the base's edge at 5 cm, 2 cm beyond the CoM; 7 cm along: 2 cm past that edge
+    assert m == pytest.approx([0.02, 0.02, -0.02], abs=0.0015)
+
+
+def test_a_screened_run_releases_as_many_candidates_with_better_promised_support(shale_stones):
+    import trimesh
+
+    from drystack.feasible import _park, release_poses, support_margins
+    from drystack.geometry import Pose
+    from drystack.stones import stone_from_mesh
+
+    stone = shale_stones[1]
+    base = stone_from_mesh(trimesh.creation.box([0.06, 0.05, 0.04]), "base")
+    region = Region(-0.02, 0.02, -0.01, 0.01)  # some releases hang off the base
+    with World() as w:
+        w.add_stone(base, Pose.from_rotation([0.0, 0.0, 0.02], Rotation.identity()), static=True)
+        _park(w, stone)
+        plain = FeasibleConfig(sampler="flat", orientations_per_position=4)
+        screened = replace(plain, screen_factor=4)
+        runs = {}
+        for name, config in (("plain", plain), ("screened", screened)):
+            starts = release_poses(w, stone, region, config, np.random.default_rng(5))
+            again = release_poses(w, stone, region, config, np.random.default_rng(5))
+            assert [p.quat_xyzw for p in starts] == [p.quat_xyzw for p in again]
+            rotations = Rotation.concatenate([p.rotation for p in starts])
+            xy = np.array([p.p[:2] for p in starts])
+            runs[name] = support_margins(w, stone, xy, rotations, plain)
+    assert len(runs["screened"]) == len(runs["plain"]) == 5 * 3 * 4
+    assert np.median(runs["screened"]) > np.median(runs["plain"])
+
+
+def test_screen_settings_are_checked():
+    with pytest.raises(ValueError, match="screen_factor"):
+        FeasibleConfig(screen_factor=0)

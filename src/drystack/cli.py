@@ -290,6 +290,7 @@ def cmd_wall(args) -> int:
             flat_yaw_spread_deg=args.yaw_spread,
             dynamics=args.dynamics,
             reseed=args.reseed,
+            screen_factor=args.screen,
         ),
         support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
@@ -552,6 +553,14 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("full", "local"),
         default=planner.feasible.dynamics,
         help=f"stones simulated while a candidate settles: all, or those near it (default {planner.feasible.dynamics}; the paper: full)",
+    )
+    wall.add_argument(
+        "--screen",
+        type=positive_int,
+        default=planner.feasible.screen_factor,
+        metavar="F",
+        help="draw F times the orientations and release those whose CoM lies best over where "
+        f"they would first touch the structure (default {planner.feasible.screen_factor}; 1: off, the paper)",
     )
     wall.add_argument(
         "--reseed",

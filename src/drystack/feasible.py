@@ -21,6 +21,7 @@ from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
 from drystack.geometry import Pose, random_rotations, rotation_angle, translation_distance
@@ -46,6 +47,14 @@ class FeasibleConfig:
     ``local_supports``, the stones those touch. The rest of the structure is static, so the cost
     of a candidate depends on its neighbourhood, not on the size of the structure. ``full``
     simulates every placed stone (the paper).
+
+    ``screen_factor`` (beyond the paper; 1: off): at each release position, that many times
+    ``orientations_per_position`` orientations are drawn and only the ``orientations_per_position``
+    that promise the best support are released (:func:`support_margins`): where the stone first
+    comes within ``screen_gap_m`` of the structure, its CoM should lie over those points, as a
+    body at rest on supports has it. The structure's height is read off a map of pitch
+    ``screen_grid_m`` for this. Physics still decides each candidate, as in the paper: the screen
+    only chooses which orientations are worth a drop.
 
     ``reseed`` (beyond the paper): a candidate that came to rest, but too far from where it was
     released, found a place where the stone stays (it slid or rocked into a nest); it is
@@ -79,6 +88,9 @@ class FeasibleConfig:
     local_reach_m: float = 0.03
     local_supports: bool = True
     reseed: bool = False
+    screen_factor: int = 1
+    screen_gap_m: float = 0.004
+    screen_grid_m: float = 0.002
 
     def __post_init__(self):
         if self.sampler not in SAMPLERS:
@@ -90,6 +102,11 @@ class FeasibleConfig:
         if self.grid_step_m <= 0 or self.orientations_per_position < 1:
             raise ValueError(
                 "grid_step_m must be positive and orientations_per_position at least 1"
+            )
+        if self.screen_factor < 1 or self.screen_gap_m < 0 or self.screen_grid_m <= 0:
+            raise ValueError(
+                "screen_factor must be at least 1, screen_gap_m not negative and "
+                "screen_grid_m positive"
             )
 
 
@@ -450,11 +467,17 @@ def release_poses(
     """
     grid = region.grid(config.grid_step_m)
     n = config.orientations_per_position
-    rotations = _sample(rng, stone, len(grid) * n, config, region.span_m)
-    xy = np.repeat(grid, n, axis=0)
+    drawn = n * config.screen_factor
+    rotations = _sample(rng, stone, len(grid) * drawn, config, region.span_m)
+    xy = np.repeat(grid, drawn, axis=0)
     if region.edge is not None:  # grid x is where the turned stone's end goes, not its CoM
         lo, hi = _x_extents(rotations, np.vstack(stone.parts))
         xy[:, 0] -= lo if region.edge == "min" else hi
+    if drawn > n:
+        margin = support_margins(world, stone, xy, rotations, config)
+        # the best len(grid) * n draws of the run (ties: the first drawn), in draw order
+        keep = np.sort(np.argsort(-margin, kind="stable")[: len(grid) * n])
+        rotations, xy = rotations[keep], xy[keep]
     return [
         release_pose(world, stone, xy[k], rotations[k], config.clearance_m) for k in range(len(xy))
     ]
@@ -518,6 +541,87 @@ def release_pose(
     below = world.heights(xy[None, :] + local[:, :2])
     z = float(np.max(below - local[:, 2])) + clearance_m
     return Pose.from_rotation([float(xy[0]), float(xy[1]), z], rotation)
+
+
+def support_margins(
+    world: World, stone: Stone, xy: np.ndarray, rotations: Rotation, config: FeasibleConfig
+) -> np.ndarray:
+    """How well the stone, turned by each of ``rotations`` and released over the CoM positions
+    ``xy`` (n, 2), would be supported where it first meets the structure, m: the signed
+    distance of its CoM from the edge of the convex hull (in plan) of its lower surface's points
+    that come within ``config.screen_gap_m`` of the structure once its lowest point touches;
+    positive inside (a stone whose CoM lies over its supports stays, one beside them tips),
+    negative outside, -inf where fewer than three such points span an area.
+
+    The structure's height under each point is read, bilinearly, off a map of pitch
+    ``config.screen_grid_m`` over all the points (:meth:`~drystack.physics.World.heights`,
+    one ray per node). Must be called with the stone parked."""
+    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+    probe = _support_probe(stone)
+    local = [r.apply(probe) for r in rotations]
+    local = [p[p[:, 2] <= np.median(p[:, 2])] for p in local]
+    pts = [p[:, :2] + c for p, c in zip(local, xy)]
+    heights = _HeightMap(world, np.vstack(pts), config.screen_grid_m)
+    out = np.full(len(xy), -np.inf)
+    for k, (p, q) in enumerate(zip(local, pts)):
+        below = heights(q)
+        gap = p[:, 2] - below  # up to the release height, which only shifts it
+        near = q[gap <= gap.min() + config.screen_gap_m]
+        out[k] = _hull_margin(xy[k], near)
+    return out
+
+
+def _support_probe(stone: Stone, count: int = 512) -> np.ndarray:
+    """Points spread evenly (by area) over the stone's surface, and its hull's vertices, stone
+    frame; the same for the same stone (a fixed seed), cached."""
+    cached = _PROBES.get(stone.content_hash)
+    if cached is None:
+        import trimesh
+
+        points, _ = trimesh.sample.sample_surface(stone.mesh, count, seed=0)
+        cached = np.vstack([np.vstack(stone.parts), points])
+        _PROBES[stone.content_hash] = cached
+    return cached
+
+
+_PROBES: dict[str, np.ndarray] = {}
+
+
+class _HeightMap:
+    """The structure's height on a grid of pitch ``step_m`` over the points ``xy`` (n, 2),
+    bilinearly interpolated."""
+
+    def __init__(self, world: World, xy: np.ndarray, step_m: float):
+        lo = np.floor(xy.min(axis=0) / step_m) * step_m
+        hi = xy.max(axis=0)
+        nx, ny = (np.ceil((hi - lo) / step_m + 1e-9).astype(int) + 2).tolist()
+        gx = lo[0] + step_m * np.arange(nx)
+        gy = lo[1] + step_m * np.arange(ny)
+        nodes = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
+        self.z = world.heights(nodes).reshape(nx, ny)
+        self.lo, self.step = lo, step_m
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        u = (xy - self.lo) / self.step
+        i = np.clip(np.floor(u).astype(int), 0, np.array(self.z.shape) - 2)
+        f = np.clip(u - i, 0.0, 1.0)
+        z = self.z
+        a = z[i[:, 0], i[:, 1]] * (1 - f[:, 1]) + z[i[:, 0], i[:, 1] + 1] * f[:, 1]
+        b = z[i[:, 0] + 1, i[:, 1]] * (1 - f[:, 1]) + z[i[:, 0] + 1, i[:, 1] + 1] * f[:, 1]
+        return a * (1 - f[:, 0]) + b * f[:, 0]
+
+
+def _hull_margin(point: np.ndarray, points: np.ndarray) -> float:
+    """Signed distance (m) of ``point`` (2,) from the edge of the convex hull of ``points``
+    (m, 2): positive inside; -inf for fewer than three points or a hull of no area."""
+    if len(points) < 3:
+        return -np.inf
+    try:
+        hull = ConvexHull(points)
+    except QhullError:
+        return -np.inf
+    # rows [a, b, c] with a x + b y + c <= 0 inside, (a, b) unit
+    return float(-np.max(hull.equations @ np.append(point, 1.0)))
 
 
 def _surface_probe(stone: Stone, count: int = 384) -> np.ndarray:

@@ -229,6 +229,9 @@ class PlannerConfig:
             del d["course_retries"], d["min_course_stones"]
         if d["max_bed_tilt_deg"] is None:
             del d["max_bed_tilt_deg"]
+        if d["feasible"]["screen_factor"] == 1:
+            for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):
+                del d["feasible"][k]
         return d
 
 
