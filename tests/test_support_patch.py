@@ -53,9 +53,10 @@ def slope_face(stone):
     """(unit outward normal (3,), offset c of its plane n.x = c, area) of the wedge's slope."""
     mesh = surface_mesh(stone, "mesh")
     normals = mesh.face_normals
-    # the slope is the one face direction not along the wedge's outline or extrusion
-    outline = stone.file_from_stone[:3, :3].T
-    off = np.all(np.abs(normals @ outline.T).max(axis=1, keepdims=True) < 0.999, axis=1)
+    # the slope is the one face direction not along the wedge's outline or extrusion: the
+    # normals in the file's frame (where those are the axes) are n_file = R n, rows n @ R.T
+    to_file = stone.file_from_stone[:3, :3]
+    off = np.all(np.abs(normals @ to_file.T).max(axis=1, keepdims=True) < 0.999, axis=1)
     n = normals[off][0]
     same = np.all(np.isclose(normals, n, atol=1e-9), axis=1)
     return n, float(mesh.triangles_center[same][0] @ n), float(mesh.area_faces[same].sum())
