@@ -1,8 +1,8 @@
 """Speed benchmark (issue 7): Algorithm 1's candidates per second and acceptance on wall-like
 structures of K placed stones, full against local dynamics on the very same candidates (with
 how often they agree), for the paper's uniform orientations, the planner's flat ones, the
-resting-orientation sampler and flat ones screened for support; then whole walls, paper-faithful settings against fast ones,
-timed in the same run.
+resting-orientation sampler and flat ones screened for support; then whole walls,
+paper-faithful settings against fast ones, timed in the same run.
 
 The structures of every K share their middle, where the candidates are released (two courses
 of stones grown outward from x = 0, :func:`common.build_columns`): a candidate's neighbourhood

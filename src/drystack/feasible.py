@@ -49,10 +49,11 @@ class FeasibleConfig:
     simulates every placed stone (the paper).
 
     ``screen_factor`` (beyond the paper; 1: off): at each release position, that many times
-    ``orientations_per_position`` orientations are drawn and only the ``orientations_per_position``
-    that promise the best support are released (:func:`support_margins`): where the stone first
-    comes within ``screen_gap_m`` of the structure, its CoM should lie over those points, as a
-    body at rest on supports has it. The structure's height is read off a map of pitch
+    ``orientations_per_position`` orientations are drawn, and of all the run's draws only as many
+    as without the screen are released, those that promise the best support
+    (:func:`support_margins`), so that positions where the structure offers a bed get more of
+    them: where the stone first comes within ``screen_gap_m`` of the structure, its CoM should
+    lie over those points, as a body at rest on supports has it. The structure's height is read off a map of pitch
     ``screen_grid_m`` for this. Physics still decides each candidate, as in the paper: the screen
     only chooses which orientations are worth a drop.
 
