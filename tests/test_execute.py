@@ -11,6 +11,7 @@ from drystack.errors import DrystackError
 from drystack.execute import (
     ErrorModel,
     ExecutionConfig,
+    ReplanConfig,
     classify,
     draw_step,
     execute,
@@ -95,12 +96,48 @@ def test_same_seed_same_result_and_shared_draws_between_modes():
             t.pop("seconds")
         r["summary"].pop("seconds")
     assert a == b
-    closed = execute(plan, ErrorModel(), trials=2, seed=7, closed_loop=True)
+    closed = execute(
+        plan,
+        ErrorModel(),
+        trials=2,
+        seed=7,
+        closed_loop=True,
+        replan=ReplanConfig(keep_planned=False),
+    )
     for t_open, t_closed in zip(a["trial_results"], closed.trials):
         # the first stone is not re-planned: the same errors give the same placement
         assert t_open["steps"][0]["displacement_m"] == t_closed.steps[0].displacement_m
         assert [s.replan for s in t_closed.steps[1:]] == ["replanned", "replanned"]
         assert all(s.replan_candidates > 0 for s in t_closed.steps[1:])
+    # by default a planned pose that stands on the observed structure is kept: the slabs are
+    # then placed exactly as open loop places them
+    kept = execute(plan, ErrorModel(), trials=2, seed=7, closed_loop=True)
+    for t_open, t_kept in zip(a["trial_results"], kept.trials):
+        assert [s.replan for s in t_kept.steps[1:]] == ["kept", "kept"]
+        assert [s["displacement_m"] for s in t_open["steps"]] == [
+            s.displacement_m for s in t_kept.steps
+        ]
+
+
+def test_closed_loop_does_not_keep_a_planned_pose_that_falls():
+    # The staircase's fourth slab collapses the tower when placed as planned (see above); on
+    # the observed structure the closed loop sees that and places it elsewhere (over a search
+    # square wide enough to reach poses 4 cm back, where the three upper slabs balance).
+    plan = stack([0.0, 0.03, 0.06, 0.09])
+    wide = ReplanConfig(half_size_m=0.02, grid_step_m=0.01)
+    steps = (
+        execute(plan, ErrorModel.zero(), trials=1, closed_loop=True, replan=wide).trials[0].steps
+    )
+    assert [s.replan for s in steps] == ["planned", "kept", "kept", "replanned"]
+    assert steps[3].outcome != "collapse" and steps[3].moved_others == 0
+    # Over the default square (6 mm) no pose stands: the stone is set aside, not placed, and
+    # the three below stay where they were meant to be; placed as planned, they collapse.
+    narrow = execute(plan, ErrorModel.zero(), trials=1, closed_loop=True).trials[0]
+    assert [s.outcome for s in narrow.steps] == ["success"] * 3 + ["set_aside"]
+    assert narrow.in_place == 3 and not narrow.collapsed
+    anyway = ReplanConfig(set_aside=False)
+    placed = execute(plan, ErrorModel.zero(), trials=1, closed_loop=True, replan=anyway).trials[0]
+    assert placed.steps[3].replan == "fallback" and placed.collapsed and placed.in_place <= 1
 
 
 def test_pose_error_composition():
@@ -168,6 +205,11 @@ def test_execute_command_writes_json_and_markdown(tower_plan, tmp_path, capsys):
     assert main(["execute", str(path), "--trials", "1", "--json", "--out", str(out)]) == 0
     printed = json.loads(capsys.readouterr().out)
     assert printed["mode"] == "open-loop" and printed["errors"]["detection"] == "gaussian"
+    args = ["--trials", "1", "--json", "--closed-loop", "--replan-always", "--place-anyway"]
+    assert main(["execute", str(path), *args, "--out", str(out)]) == 0
+    printed = json.loads(capsys.readouterr().out)
+    assert printed["replan"]["keep_planned"] is False and printed["replan"]["set_aside"] is False
+    assert [s["replan"] for s in printed["trial_results"][0]["steps"][1:]] == ["replanned"] * 2
 
 
 def test_execute_refuses_bad_plan_files_in_one_line(tmp_path, capsys):
@@ -196,7 +238,8 @@ def test_bench_execution_compares_open_and_closed_loop(tower_plan, tmp_path, cap
     assert main(["bench", "execution", str(path), "--trials", "2", "--out", str(out)]) == 0
     data = json.loads((out / "execution.json").read_text())
     tower = data["targets"]["tower"]
-    assert tower["open-loop"]["trials"] == 2 and tower["closed-loop"]["replanned"] == 4
+    closed = tower["closed-loop"]
+    assert tower["open-loop"]["trials"] == 2 and closed["replanned"] + closed["kept"] == 4
     assert set(tower["open_minus_closed"]) == {"collapse", "poor_placement"}
     md = (out / "execution.md").read_text()
     assert "open loop minus closed loop" in md and "Table 2 layout" in md

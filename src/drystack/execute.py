@@ -65,7 +65,7 @@ from drystack.stones import Stone
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower, Wall
 
-OUTCOMES = ("success", "poor_placement", "collapse")
+OUTCOMES = ("success", "poor_placement", "collapse", "set_aside")
 EXECUTION_FORMAT = "drystack.execution/1"
 PERCEPTION_RESULTS = Path("results/perception.json")
 
@@ -306,7 +306,18 @@ class ReplanConfig:
     ``commit_s`` with no stone moving more than ``commit_tolerance_m``; else up to
     ``max_commits`` poses are tried. If none stands, the search is run once more over a square
     and yaw offsets ``widen_factor`` times larger (same number of candidates); if still none
-    stands, the planned pose is executed (a ``fallback``)."""
+    stands, the planned pose is executed (a ``fallback``).
+
+    With ``keep_planned`` the planned pose is tried first: placed there on the observed
+    structure as the execution would place it without error, if that placement is a success
+    (:func:`classify`) it is executed as planned (``kept``) and nothing is re-planned.
+    Re-planning every placement swaps the planner's poses, which passed its tilt and
+    fresh-world checks, for poses that passed only the stand above.
+
+    With ``set_aside``, a stone for which neither the planned pose nor a re-planned one is a
+    success on the observed structure is set aside (not placed; outcome ``set_aside``) rather
+    than placed as planned. Measured on the six default walls (4 trials each), every collapse
+    of the closed loop without it came at such a fallback."""
 
     half_size_m: float = 0.006
     grid_step_m: float = 0.006
@@ -319,6 +330,8 @@ class ReplanConfig:
     commit_tolerance_m: float = 0.003
     max_commits: int = 3
     widen_factor: float = 2.0
+    keep_planned: bool = True
+    set_aside: bool = True
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -333,7 +346,9 @@ class StepResult:
     """One executed placement. ``displacement_m`` / ``rotation_rad``: how far the stone ended
     from the pose it was meant to take; ``moved_others``: stones already placed that this
     placement moved beyond the tolerance; ``replan``: ``planned`` (open loop, or the first
-    stone), ``replanned`` or ``fallback`` (re-planning found no pose that stands)."""
+    stone), ``kept`` (closed loop: the planned pose is a success on the observed structure),
+    ``replanned``, ``fallback`` (re-planning found no pose that stands; placed as planned) or
+    ``set_aside`` (the same, and the stone was not placed: outcome ``set_aside``)."""
 
     index: int
     stone: str
@@ -355,9 +370,13 @@ class StepResult:
 
 @dataclass(frozen=True)
 class TrialResult:
+    """One execution; ``in_place``: the stones that, once the last was placed, lie within the
+    tolerance of the pose each was meant to take."""
+
     trial: int
     steps: tuple[StepResult, ...]
     seconds: float
+    in_place: int = 0
 
     @property
     def collapsed(self) -> bool:
@@ -367,6 +386,7 @@ class TrialResult:
         return {
             "trial": self.trial,
             "collapsed": self.collapsed,
+            "in_place": self.in_place,
             "seconds": self.seconds,
             "steps": [s.to_json() for s in self.steps],
         }
@@ -492,6 +512,7 @@ class _Built:
     body: int
     offset: Pose
     step: Step
+    intended: Pose
 
 
 class _Replanner:
@@ -523,6 +544,35 @@ class _Replanner:
             if found is not None:
                 return found, tried
         return None, tried
+
+    def keeps(
+        self,
+        step: Step,
+        observed: list[tuple[Step, Pose]],
+        config: ExecutionConfig,
+        release_height_m: float,
+    ) -> bool:
+        """Whether ``step``'s stone, placed at its planned pose on the ``observed`` structure as
+        the execution places it (released ``release_height_m`` above it, raised clear, let
+        settle), is a success there by :func:`classify` (see :class:`ReplanConfig`,
+        ``keep_planned``)."""
+        stone = self.plan.stones[step.stone]
+        with World(self.physics) as world:
+            bodies = self._rebuild(world, observed)
+            before = {b: world.pose(b) for b in bodies}
+            p = step.pose
+            body = world.add_stone(
+                stone, Pose.from_arrays(p.p + [0.0, 0.0, release_height_m], p.quat_xyzw)
+            )
+            lift_clear(world, body, bodies, config)
+            settle(world, [*bodies, body], config)
+            moved = sum(
+                translation_distance(q, world.pose(b)) > config.tolerance_m
+                for b, q in before.items()
+            )
+            final = world.pose(body)
+            d, a = translation_distance(p, final), rotation_angle(p, final)
+            return classify(d, a, moved, config) == "success"
 
     def _search(self, step, observed, rng, scale: float) -> tuple[Pose | None, int]:
         cfg = self.config
@@ -748,10 +798,33 @@ def execute_trial(
                     )
                     for b in built
                 ]
-                found, tried = replanner.replan(step, observed, rngs["replan"])
-                intended, how = (
-                    (found, "replanned") if found is not None else (step.pose, "fallback")
-                )
+                if replan.keep_planned and replanner.keeps(
+                    step, observed, config, errors.release_height_m
+                ):
+                    how = "kept"
+                else:
+                    found, tried = replanner.replan(step, observed, rngs["replan"])
+                    intended, how = (
+                        (found, "replanned") if found is not None else (step.pose, "fallback")
+                    )
+                    if how == "fallback" and replan.set_aside:
+                        results.append(
+                            StepResult(
+                                k,
+                                step.stone,
+                                step.course,
+                                "set_aside",
+                                displacement_m=0.0,
+                                rotation_rad=0.0,
+                                moved_others=0,
+                                lift_m=0.0,
+                                replan="set_aside",
+                                replan_candidates=tried,
+                            )
+                        )
+                        if on_step is not None:
+                            on_step(k + 1, len(plan.steps))
+                        continue
             others = [b.body for b in built]
             before = {b: world.pose(b) for b in others}
             aim = executed_pose(intended, draws[k])
@@ -798,7 +871,7 @@ def execute_trial(
                     depth,
                 )
             )
-            built.append(_Built(body, offset, step))
+            built.append(_Built(body, offset, step, intended))
             if frames is not None:
                 frames.append(
                     [
@@ -812,7 +885,12 @@ def execute_trial(
                 )
             if on_step is not None:
                 on_step(k + 1, len(plan.steps))
-    return TrialResult(trial, tuple(results), time.perf_counter() - t0)
+        in_place = 0
+        for b in built:
+            now = world.pose(b.body).multiply(b.offset.inverse())
+            d, a = translation_distance(b.intended, now), rotation_angle(b.intended, now)
+            in_place += classify(d, a, 0, config) == "success"
+    return TrialResult(trial, tuple(results), time.perf_counter() - t0, in_place)
 
 
 def _observe(true_pose: Pose, config: ReplanConfig, rng: np.random.Generator) -> Pose:
@@ -909,7 +987,10 @@ def summary(trials) -> dict:
         "placements": n,
         **{f"{o}_rate": (sum(s.outcome == o for s in steps) / n if n else 0.0) for o in OUTCOMES},
         "replanned": sum(s.replan == "replanned" for s in steps),
+        "kept": sum(s.replan == "kept" for s in steps),
         "fallback": sum(s.replan == "fallback" for s in steps),
+        "set_aside": sum(s.replan == "set_aside" for s in steps),
+        "mean_in_place": float(np.mean([t.in_place for t in trials])) if trials else 0.0,
         "arm_touched_placements": sum(s.arm_touched > 0 for s in steps),
         "arm_max_penetration_m": max((s.arm_penetration_m for s in steps), default=0.0),
         "seconds": sum(t.seconds for t in trials),
@@ -978,6 +1059,7 @@ LABELS = {
     "success": "Success",
     "poor_placement": "Poor placement",
     "collapse": "Structure collapse",
+    "set_aside": "Set aside",
 }
 
 
@@ -1000,7 +1082,10 @@ def course_table(groups: list[dict], paper: bool = True, label: str = "") -> lis
     )
     lines = [head, "|---" * (n + 1) + "|"]
     lines.append("| placements | " + " | ".join(str(g["placements"]) for g in groups) + " |")
-    for o in ("poor_placement", "collapse", "success"):
+    shown = ("poor_placement", "collapse", "success")
+    if any(g["set_aside"] for g in groups):
+        shown += ("set_aside",)
+    for o in shown:
         lines.append(
             f"| {LABELS[o]} | " + " | ".join(_pct(g[o], g[f"{o}_ci95"]) for g in groups) + " |"
         )
@@ -1018,14 +1103,16 @@ def course_table(groups: list[dict], paper: bool = True, label: str = "") -> lis
 
 def stone_table(groups: list[dict], label: str = "") -> list[str]:
     """Per stone of a tower: placements and outcome rates (Table 2's rows)."""
+    shown = OUTCOMES if any(g["set_aside"] for g in groups) else OUTCOMES[:3]
+    head = ["success", "poor placement (drops)", "collapse", "set aside"][: len(shown)]
     lines = [
-        f"| {label or 'stone'} | placements | success | poor placement (drops) | collapse |",
-        "|---|---|---|---|---|",
+        f"| {label or 'stone'} | placements | " + " | ".join(head) + " |",
+        "|---" * (len(shown) + 2) + "|",
     ]
     for g in groups:
         lines.append(
             f"| {_ordinal(g['stone'])} | {g['placements']} | "
-            + " | ".join(_pct(g[o], g[f"{o}_ci95"]) for o in OUTCOMES)
+            + " | ".join(_pct(g[o], g[f"{o}_ci95"]) for o in shown)
             + " |"
         )
     return lines
@@ -1035,7 +1122,7 @@ def trial_grid(report: ExecutionReport, limit: int = 12) -> list[str]:
     """Table 2's grid: a column per trial, a row per stone; ✓ success, × poor placement (the
     stone drops or is off its pose), C structure collapse."""
     trials = report.trials[:limit]
-    mark = {"success": "✓", "poor_placement": "×", "collapse": "C"}
+    mark = {"success": "✓", "poor_placement": "×", "collapse": "C", "set_aside": "-"}
     n = max((len(t.steps) for t in trials), default=0)
     lines = [
         "| stone | " + " | ".join(f"trial {t.trial + 1}" for t in trials) + " |",
@@ -1102,6 +1189,25 @@ def describe_errors(e: ErrorModel) -> str:
         f"release {e.release_height_m * 1000:g} mm up; friction and mass s.d. {100 * e.friction_sd:g} % / {100 * e.mass_sd:g} %; "
         f"mesh noise {e.mesh_noise_m * 1000:g} mm r.m.s."
     )
+
+
+def paired_mean_difference(
+    a: list[float], b: list[float], resamples: int = 4000, seed: int = 0
+) -> dict:
+    """Mean of ``a`` minus mean of ``b``, paired by index, with a 95 % percentile bootstrap
+    interval."""
+    if len(a) != len(b) or not a:
+        raise ValueError("paired values needed")
+    d = np.asarray(a, dtype=float) - np.asarray(b, dtype=float)
+    idx = np.random.default_rng(seed).integers(0, len(d), size=(resamples, len(d)))
+    lo, hi = np.percentile(d[idx].mean(1), [2.5, 97.5])
+    return {
+        "mean_a": float(np.mean(a)),
+        "mean_b": float(np.mean(b)),
+        "difference": float(d.mean()),
+        "ci95": [float(lo), float(hi)],
+        "trials": len(d),
+    }
 
 
 def paired_difference(

@@ -109,6 +109,37 @@ def add_error_options(p: argparse.ArgumentParser) -> None:
     )
 
 
+def add_replan_options(p: argparse.ArgumentParser) -> None:
+    """The closed loop's choices (see drystack.execute.ReplanConfig)."""
+    g = p.add_argument_group("closed loop")
+    g.add_argument(
+        "--replan-always",
+        action="store_true",
+        help="re-plan every placement, even where the planned pose is a success on the "
+        "observed structure (default: keep it)",
+    )
+    g.add_argument(
+        "--place-anyway",
+        action="store_true",
+        help="where no pose is a success on the observed structure, place the stone as planned "
+        "(default: set it aside)",
+    )
+
+
+def replan_from(args):
+    """The ReplanConfig of the parsed options."""
+    from drystack.execute import ReplanConfig
+
+    return ReplanConfig(keep_planned=not args.replan_always, set_aside=not args.place_anyway)
+
+
+def _replan_flags(args) -> list[str]:
+    return [
+        *(["--replan-always"] if args.replan_always else []),
+        *(["--place-anyway"] if args.place_anyway else []),
+    ]
+
+
 def errors_from(args):
     """The ErrorModel of the parsed options."""
     from drystack.errors import DrystackError
@@ -196,6 +227,7 @@ def cmd_execute(args) -> int:
             trials=args.trials,
             seed=args.seed,
             closed_loop=args.closed_loop,
+            replan=replan_from(args),
             plan_name=str(args.plan),
             progress=update,
             arm=arm,
@@ -205,7 +237,7 @@ def cmd_execute(args) -> int:
             f"drystack execute {args.plan}",
             f"--trials {args.trials}",
             f"--seed {args.seed}",
-            *(["--closed-loop"] if args.closed_loop else []),
+            *(["--closed-loop", *_replan_flags(args)] if args.closed_loop else []),
             *(["--arm"] if args.arm else []),
             *_error_flags(args),
         ]
@@ -307,10 +339,15 @@ def arm_gif(plan, errors, config, args, path: Path, every_steps: int = 80) -> Pa
 # drystack bench execution
 
 
-def run_bench(plans: list, errors, config, trials: int, seed: int, progress=None) -> dict:
-    """Open and closed loop on each (name, plan); {name: {"open-loop": report, "closed-loop":
-    report}}. ``progress(done, total)`` counts placements."""
-    from drystack.execute import execute
+def run_bench(
+    plans: list, errors, config, trials: int, seed: int, progress=None, replan=None
+) -> dict:
+    """Open and closed loop (re-planning with ``replan``, a ReplanConfig; None: the default) on
+    each (name, plan); {name: {"open-loop": report, "closed-loop": report}}.
+    ``progress(done, total)`` counts placements."""
+    from drystack.execute import ReplanConfig, execute
+
+    replan = replan or ReplanConfig()
 
     total = sum(2 * trials * len(p.steps) for _, p in plans)
     done = 0
@@ -326,6 +363,7 @@ def run_bench(plans: list, errors, config, trials: int, seed: int, progress=None
                 trials=trials,
                 seed=seed,
                 closed_loop=closed,
+                replan=replan,
                 plan_name=name,
                 progress=None
                 if progress is None
@@ -344,6 +382,7 @@ def bench_report(results: dict, command: str, seconds: float) -> tuple[dict, str
         describe_errors,
         group_rates,
         paired_difference,
+        paired_mean_difference,
         stone_table,
         trial_grid,
     )
@@ -376,6 +415,8 @@ def bench_report(results: dict, command: str, seconds: float) -> tuple[dict, str
                 "without_collapse": sum(not t.collapsed for t in trials),
                 "placements": sum(len(t.steps) for t in trials),
                 "replanned": sum(s.replan == "replanned" for t in trials for s in t.steps),
+                "kept": sum(s.replan == "kept" for t in trials for s in t.steps),
+                "set_aside": sum(s.replan == "set_aside" for t in trials for s in t.steps),
                 "fallback": sum(s.replan == "fallback" for t in trials for s in t.steps),
                 "seconds": sum(t.seconds for t in trials),
             }
@@ -390,6 +431,10 @@ def bench_report(results: dict, command: str, seconds: float) -> tuple[dict, str
         closed_t = [t for n in names for t in results[n]["closed-loop"].trials]
         cmp = {o: paired_difference(open_t, closed_t, o) for o in ("collapse", "poor_placement")}
         entry["open_minus_closed"] = cmp
+        in_place = paired_mean_difference(
+            [t.in_place for t in open_t], [t.in_place for t in closed_t]
+        )
+        entry["in_place_open_minus_closed"] = in_place
         eo, ec = entry["open-loop"], entry["closed-loop"]
         paper = (
             f" (the paper, open loop: {PAPER_TABLE3['walls_without_collapse'][0]} of {PAPER_TABLE3['walls_without_collapse'][1]} walls)"
@@ -408,10 +453,17 @@ def bench_report(results: dict, command: str, seconds: float) -> tuple[dict, str
                 f"| {o.replace('_', ' ')} rate | {c['rate_a']:.3f} | {c['rate_b']:.3f} | "
                 f"{c['difference']:+.3f} | {c['ci95'][0]:+.3f} to {c['ci95'][1]:+.3f} |"
             )
+        lines.append(
+            f"| stones in place at the end (mean per execution) | {in_place['mean_a']:.2f} | "
+            f"{in_place['mean_b']:.2f} | {in_place['difference']:+.2f} | "
+            f"{in_place['ci95'][0]:+.2f} to {in_place['ci95'][1]:+.2f} |"
+        )
         lines += [
             "",
-            f"Closed loop re-planned {ec['replanned']} of {ec['placements']} placements "
-            f"({ec['fallback']} fell back to the planned pose: no re-planned pose stood); "
+            f"Closed loop kept the planned pose of {ec['kept']} of {ec['placements']} placements "
+            f"(it stood on the observed structure) and re-planned {ec['replanned']}; for "
+            f"{ec['set_aside'] + ec['fallback']} no pose stood ({ec['set_aside']} stones set "
+            f"aside, {ec['fallback']} placed as planned); "
             f"{eo['seconds']:.0f} s open loop, {ec['seconds']:.0f} s closed loop.",
             "",
         ]
@@ -463,6 +515,7 @@ def cmd_bench_execution(args) -> int:
             f"--trials {args.trials}",
             f"--seed {args.seed}",
             *_error_flags(args),
+            *_replan_flags(args),
             f"--out {args.out}",
         ]
     )
@@ -481,7 +534,9 @@ def cmd_bench_execution(args) -> int:
             )
 
     with progress_bar("executing open and closed loop", total) as update:
-        results = run_bench(plans, errors, config, args.trials, args.seed, progress)
+        results = run_bench(
+            plans, errors, config, args.trials, args.seed, progress, replan_from(args)
+        )
     seconds = time.perf_counter() - t0
     data, md = bench_report(results, command, seconds)
     out = Path(args.out)
@@ -511,7 +566,7 @@ def register(subparsers, bench_subparsers) -> None:
             "collapse (two or more placed stones move). Over TRIALS executions, report the rates "
             "per course (walls, Table 3) or per stone (towers, Table 2) and write execution.json "
             "and execution.md to --out (default: execution/ beside the plan). --closed-loop "
-            "re-plans each placement against the observed structure."
+            "checks each placement on the observed structure and re-plans it where it would fail."
         ),
     )
     ex.add_argument("plan", metavar="PLAN", help="plan.json")
@@ -520,9 +575,11 @@ def register(subparsers, bench_subparsers) -> None:
     ex.add_argument(
         "--closed-loop",
         action="store_true",
-        help="observe the structure after each placement and re-plan the next one against it",
+        help="observe the structure after each placement; re-plan the next one against it where "
+        "its planned pose would not be a success there, and set aside a stone no pose succeeds for",
     )
     add_error_options(ex)
+    add_replan_options(ex)
     ex.add_argument(
         "--arm",
         action="store_true",
@@ -547,5 +604,6 @@ def register(subparsers, bench_subparsers) -> None:
     be.add_argument("--trials", type=positive_int, default=20, help="executions per plan and mode")
     be.add_argument("--seed", type=int, default=0)
     add_error_options(be)
+    add_replan_options(be)
     be.add_argument("--out", required=True, metavar="DIR")
     be.set_defaults(func=cmd_bench_execution)
