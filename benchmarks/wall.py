@@ -11,7 +11,7 @@ already in results/wall-runs/ are not planned again.
                               [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG]
                               [--course-retries N] [--max-tilt DEG] [--screen F]
-                              [--tilt-test DEG]
+                              [--tilt-test DEG] [--reserve-top K]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
@@ -37,7 +37,8 @@ back a course up to N times when a course is left short (``PlannerConfig.course_
 ``--max-tilt DEG`` keeps below the top course only poses whose thinnest extent is within DEG of
 vertical (``PlannerConfig.max_bed_tilt_deg``), ``--screen F`` draws F times the orientations
 and releases those that promise the best support (``FeasibleConfig.screen_factor``),
-``--tilt-test DEG`` sets the commit check's base tilt (``PlannerConfig.tilt_test_deg``; 0: off).
+``--tilt-test DEG`` sets the commit check's base tilt (``PlannerConfig.tilt_test_deg``; 0: off),
+``--reserve-top K`` keeps K broad flat stones for the top course (``PlannerConfig.reserve_top_stones``).
 Their results are written to results/wall-load-test.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
@@ -89,6 +90,7 @@ def settings(
     max_tilt: float | None = None,
     screen: int | None = None,
     tilt_test: float | None = None,
+    reserve_top: int | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -126,6 +128,7 @@ def settings(
     config, name = _override(config, name, "course_retries", course_retries, "-retries{}")
     config, name = _override(config, name, "max_bed_tilt_deg", max_tilt, "-tilt{:g}")
     config, name = _override(config, name, "tilt_test_deg", tilt_test, "-tilttest{:g}")
+    config, name = _override(config, name, "reserve_top_stones", reserve_top, "-reserve{}")
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -234,6 +237,7 @@ def main() -> None:
     ap.add_argument("--max-tilt", type=non_negative_float, default=None, metavar="DEG")
     ap.add_argument("--screen", type=positive_int, default=None, metavar="F")
     ap.add_argument("--tilt-test", type=non_negative_float, default=None, metavar="DEG")
+    ap.add_argument("--reserve-top", type=non_negative_int, default=None, metavar="K")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -255,6 +259,7 @@ def main() -> None:
         args.max_tilt,
         args.screen,
         args.tilt_test,
+        args.reserve_top,
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

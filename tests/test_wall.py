@@ -478,3 +478,32 @@ def test_bed_tilt_is_the_angle_of_a_slabs_thinnest_extent_from_vertical():
     # turning it about the vertical does not tilt it
     q = Rotation.from_euler("z", 70.0, degrees=True).as_quat()
     assert bed_tilt_deg(slab, Pose((0, 0, 0), tuple(q))) == pytest.approx(0.0, abs=1e-6)
+
+
+def test_stones_reserved_for_the_top_course_are_broad_flat_ones_not_tried_below(shale_stones):
+    import trimesh
+
+    from drystack.planner import reserved_for_top
+    from drystack.stones import stone_from_mesh
+
+    boxes = {
+        "broad-slab": [0.10, 0.08, 0.02],
+        "narrow-slab": [0.10, 0.03, 0.01],
+        "cube": [0.10, 0.10, 0.10],
+        "brick": [0.10, 0.05, 0.04],
+    }
+    stones = [stone_from_mesh(trimesh.creation.box(e), k) for k, e in boxes.items()]
+    # the flatter half is the two slabs; of those the broad one has the larger footprint
+    assert reserved_for_top(stones, 1) == {"broad-slab"}
+    assert reserved_for_top(stones, 2) == {"broad-slab", "narrow-slab"}
+    assert reserved_for_top(stones, 0) == frozenset()
+    assert "reserve_top_stones" not in PlannerConfig().to_json()
+
+    from dataclasses import replace
+
+    reserved = reserved_for_top(shale_stones, 3)
+    config = replace(CONFIG, max_trials=len(shale_stones), reserve_top_stones=3)
+    plan = plan_wall(shale_stones, replace(WALL, courses=2), _RefuseAll(), config, seed=4)
+    tried = {t["stone"] for r in plan.metrics["placements"] for t in r["trials"]}
+    assert {r["course"] for r in plan.metrics["placements"]} == {0}
+    assert tried == {s.id for s in shale_stones} - reserved

@@ -25,14 +25,16 @@ surface displaced along the normals by a smooth random field of r.m.s. ``mesh_no
 centre of mass and principal axes move with it, so it sits in the gripper off the model's frame.
 
 Closed loop (beyond the paper, its future work): before each placement the structure is observed
-(true poses plus a Gaussian observation error, the perception benchmark's by default), rebuilt in
-a *belief* world from the planner's stone models, and the next stone's placement is re-planned
-there: the feasible-pose search (Algorithm 1's drop test) over a small region around its planned
-position, shifted by how far the stones under it moved, with orientations near the planned one,
-the plan's own policy (the wall's hierarchical filter or the tower filter), and the planner's
-commit check. The executed pose is then the re-planned one, disturbed by the same error draws as
-open loop's: every random draw of a trial comes from streams seeded by (seed, trial), so open
-and closed loop meet the same detection, placement and reality-gap errors.
+(true poses plus a Gaussian observation error, the perception benchmark's by default) and rebuilt
+in a *belief* world from the planner's stone models. The next stone is first placed there at its
+planned pose, as the execution would place it without error; if that is a success, the planned
+pose is kept. Otherwise its placement is re-planned there: the feasible-pose search (Algorithm
+1's drop test) over a small region around its planned position, shifted by how far the stones
+under it moved, with orientations near the planned one, the plan's own policy (the wall's
+hierarchical filter or the tower filter), and a stand check. Where no pose stands, the stone is
+set aside (not placed). The executed pose is disturbed by the same error draws as open loop's:
+every random draw of a trial comes from streams seeded by (seed, trial), so open and closed loop
+meet the same detection, placement and reality-gap errors.
 """
 
 from __future__ import annotations

@@ -178,6 +178,20 @@ class PlannerConfig:
     5 / 4 / 1 / 0 and 5 / 4 / 5 / 1 without (``results/wall-tilt20.md``): the third course
     then got one stone.
 
+    With ``reserve_top_stones`` k > 0 (beyond the paper; 0: off), the top course's stones are
+    kept for it: of the flatter half of the set (by middle over smallest extent), the k of the
+    largest footprint (largest times middle extent) are not tried below the top course (unless
+    no other stone is left), as a mason keeps broad flat stones for the coping. Off by default:
+    with 4, seeds 1 and 4 of the default wall built 4 / 4 / 0 / 0 and 5 / 3 / 1 / 0 (the latter
+    failing verify) against 5 / 4 / 4 / 0 and 5 / 4 / 1 / 1 without (``results/wall-reserve4.md``):
+    the generated shale stones are chunky (middle over smallest extent 1.0-2.6), and the four
+    kept back were among those the third course needed.
+
+    ``tilt_test_deg`` at 1.5 instead of 3 did not feed the top course either, though at 3 deg the tilt
+    test rejects most of the poses chosen for it (seed 1: all 23): seeds 1, 4 and 5 built 5 / 3 / 1 /
+    0, 5 / 4 / 1 / 0 and 4 / 5 / 3 / 0 (``results/wall-tilttest1.5.md``), the failures of the top
+    course then tilt failures at 1.5 deg too (seed 4: 21) or no feasible pose at all.
+
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
     keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
@@ -215,6 +229,7 @@ class PlannerConfig:
     min_course_stones: int = 3
     course_retries: int = 0
     max_bed_tilt_deg: float | None = None
+    reserve_top_stones: int = 0
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -229,6 +244,8 @@ class PlannerConfig:
             del d["course_retries"], d["min_course_stones"]
         if d["max_bed_tilt_deg"] is None:
             del d["max_bed_tilt_deg"]
+        if d["reserve_top_stones"] == 0:
+            del d["reserve_top_stones"]
         if d["feasible"]["screen_factor"] == 1:
             for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):
                 del d["feasible"][k]
@@ -292,6 +309,7 @@ class WallPlanner:
         self.rng = np.random.default_rng(seed)
         self.records: list[PlacementRecord] = []
         self._mean_mass_kg = float(np.mean([s.mass_kg for s in stones]))
+        self.reserved = reserved_for_top(stones, config.reserve_top_stones)
 
     # -- Algorithm 2 --------------------------------------------------------------------------
 
@@ -565,7 +583,10 @@ class WallPlanner:
             min_bed_m2=self.config.min_bed_m2 if 0 < course < self.wall.courses - 1 else None,
         )
         # Line 3 of Algorithm 3: a random stone; each stone is tried at most once per placement.
-        order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
+        pool = self.remaining
+        if self.reserved and course < self.wall.courses - 1:
+            pool = [s for s in self.remaining if s.id not in self.reserved] or self.remaining
+        order = [pool[i] for i in self.rng.permutation(len(pool))]
         order = order[: self.config.max_trials]
         if line is not None:
             bin_m = self.config.fit_bin_m
@@ -874,6 +895,18 @@ def bears(
     :func:`~drystack.feasible.feasible_poses`)."""
     run = feasible_poses(world, probe, region, config, rng, pool=pool, releases=releases)
     return any(body in supporters(fp) for fp in run.poses)
+
+
+def reserved_for_top(stones: list[Stone], k: int) -> frozenset[str]:
+    """The ids of the ``k`` stones kept for the top course (see :class:`PlannerConfig`,
+    ``reserve_top_stones``): of the flatter half of ``stones`` (middle over smallest extent),
+    those of the largest footprint (largest times middle extent)."""
+    if k <= 0:
+        return frozenset()
+    flat = sorted(stones, key=lambda s: -s.extents_m[1] / s.extents_m[2])
+    flat = flat[: max(k, (len(stones) + 1) // 2)]
+    broad = sorted(flat, key=lambda s: -s.extents_m[0] * s.extents_m[1])
+    return frozenset(s.id for s in broad[:k])
 
 
 def carries_load(
