@@ -241,6 +241,7 @@ def test_bench_execution_compares_open_and_closed_loop(tower_plan, tmp_path, cap
     closed = tower["closed-loop"]
     assert tower["open-loop"]["trials"] == 2 and closed["replanned"] + closed["kept"] == 4
     assert set(tower["open_minus_closed"]) == {"collapse", "poor_placement"}
+    assert tower["collapsed_executions_open_minus_closed"]["trials"] == 2
     md = (out / "execution.md").read_text()
     assert "open loop minus closed loop" in md and "Table 2 layout" in md
 

@@ -319,7 +319,13 @@ class ReplanConfig:
     With ``set_aside``, a stone for which neither the planned pose nor a re-planned one is a
     success on the observed structure is set aside (not placed; outcome ``set_aside``) rather
     than placed as planned. Measured on the six default walls (4 trials each), every collapse
-    of the closed loop without it came at such a fallback."""
+    of the closed loop without it came at such a fallback.
+
+    With ``relax_filter``, a wall's re-planned pose is chosen by the relaxed hierarchical filter
+    (:class:`~drystack.policies.WallFilter` with ``relax``: where X_F5 is empty, from the last
+    non-empty set before it), since the few candidates around the planned pose seldom pass all
+    five filters: on the six default walls (4 trials each) it set aside 49 stones against 53
+    and ended with 243 stones in place against 236 (open loop: 242)."""
 
     half_size_m: float = 0.006
     grid_step_m: float = 0.006
@@ -334,6 +340,7 @@ class ReplanConfig:
     widen_factor: float = 2.0
     keep_planned: bool = True
     set_aside: bool = True
+    relax_filter: bool = False
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -713,7 +720,7 @@ class _Replanner:
             course=step.course,
             corner_heights_m=tuple(p.com[2] for p in course if p.role == "corner"),
         )
-        return out, context, WallFilter()
+        return out, context, WallFilter(relax=self.config.relax_filter)
 
     def _stands(self, world, state, body, bodies, fp: FeasiblePose) -> bool:
         """Replay the chosen drop, let the structure stand ``commit_s``; True when no stone

@@ -435,6 +435,10 @@ def bench_report(results: dict, command: str, seconds: float) -> tuple[dict, str
             [t.in_place for t in open_t], [t.in_place for t in closed_t]
         )
         entry["in_place_open_minus_closed"] = in_place
+        collapsed = paired_mean_difference(
+            [float(t.collapsed) for t in open_t], [float(t.collapsed) for t in closed_t]
+        )
+        entry["collapsed_executions_open_minus_closed"] = collapsed
         eo, ec = entry["open-loop"], entry["closed-loop"]
         paper = (
             f" (the paper, open loop: {PAPER_TABLE3['walls_without_collapse'][0]} of {PAPER_TABLE3['walls_without_collapse'][1]} walls)"
@@ -453,6 +457,11 @@ def bench_report(results: dict, command: str, seconds: float) -> tuple[dict, str
                 f"| {o.replace('_', ' ')} rate | {c['rate_a']:.3f} | {c['rate_b']:.3f} | "
                 f"{c['difference']:+.3f} | {c['ci95'][0]:+.3f} to {c['ci95'][1]:+.3f} |"
             )
+        lines.append(
+            f"| executions with a collapse | {collapsed['mean_a']:.3f} | "
+            f"{collapsed['mean_b']:.3f} | {collapsed['difference']:+.3f} | "
+            f"{collapsed['ci95'][0]:+.3f} to {collapsed['ci95'][1]:+.3f} |"
+        )
         lines.append(
             f"| stones in place at the end (mean per execution) | {in_place['mean_a']:.2f} | "
             f"{in_place['mean_b']:.2f} | {in_place['difference']:+.2f} | "
