@@ -420,6 +420,28 @@ def classify(
 # Simulation helpers (small functions on a World, kept here so physics.py stays as it is)
 
 
+def judge(
+    world: World,
+    body: int,
+    intended: Pose,
+    before: dict[int, Pose],
+    config: ExecutionConfig,
+    offset: Pose | None = None,
+) -> tuple[str, float, float, int]:
+    """How a placement of ``body`` meant for ``intended`` went, once settled: its class
+    (:func:`classify`), how far (m) and how much (rad) the stone lies from ``intended``, and how
+    many of the stones in ``before`` (their poses before it) moved beyond the tolerance.
+    ``offset``: the executed stone's frame in the model's (see :func:`real_stone`)."""
+    now = world.pose(body)
+    if offset is not None:
+        now = now.multiply(offset.inverse())
+    moved = sum(
+        translation_distance(p, world.pose(b)) > config.tolerance_m for b, p in before.items()
+    )
+    d, a = translation_distance(intended, now), rotation_angle(intended, now)
+    return classify(d, a, moved, config), d, a, int(moved)
+
+
 def penetration_m(world: World, body: int, others: list[int]) -> float:
     """How deep ``body`` penetrates any of ``others`` (and the ground), m; 0 when it does not."""
     pb = world.pb
@@ -575,13 +597,7 @@ class _Replanner:
             )
             lift_clear(world, body, bodies, config)
             settle(world, [*bodies, body], config)
-            moved = sum(
-                translation_distance(q, world.pose(b)) > config.tolerance_m
-                for b, q in before.items()
-            )
-            final = world.pose(body)
-            d, a = translation_distance(p, final), rotation_angle(p, final)
-            return classify(d, a, moved, config) == "success"
+            return judge(world, body, p, before, config)[0] == "success"
 
     def _search(self, step, observed, rng, scale: float) -> tuple[Pose | None, int]:
         cfg = self.config
@@ -857,21 +873,16 @@ def execute_trial(
                 world.add_stone(stone, release)
                 lift = lift_clear(world, body, others, config)
             settle(world, [*others, body], config)
-            final = world.pose(body).multiply(offset.inverse())
-            moved = sum(
-                translation_distance(p, world.pose(b)) > config.tolerance_m
-                for b, p in before.items()
-            )
-            d, a = translation_distance(intended, final), rotation_angle(intended, final)
+            outcome, d, a, moved = judge(world, body, intended, before, config, offset)
             results.append(
                 StepResult(
                     k,
                     step.stone,
                     step.course,
-                    classify(d, a, moved, config),
+                    outcome,
                     d,
                     a,
-                    int(moved),
+                    moved,
                     lift + errors.release_height_m,
                     how,
                     tried,
@@ -894,11 +905,9 @@ def execute_trial(
                 )
             if on_step is not None:
                 on_step(k + 1, len(plan.steps))
-        in_place = 0
-        for b in built:
-            now = world.pose(b.body).multiply(b.offset.inverse())
-            d, a = translation_distance(b.intended, now), rotation_angle(b.intended, now)
-            in_place += classify(d, a, 0, config) == "success"
+        in_place = sum(
+            judge(world, b.body, b.intended, {}, config, b.offset)[0] == "success" for b in built
+        )
     return TrialResult(trial, tuple(results), time.perf_counter() - t0, in_place)
 
 
