@@ -324,8 +324,11 @@ class ReplanConfig:
     With ``relax_filter``, a wall's re-planned pose is chosen by the relaxed hierarchical filter
     (:class:`~drystack.policies.WallFilter` with ``relax``: where X_F5 is empty, from the last
     non-empty set before it), since the few candidates around the planned pose seldom pass all
-    five filters: on the six default walls (4 trials each) it set aside 49 stones against 53
-    and ended with 243 stones in place against 236 (open loop: 242)."""
+    five filters. Off by default: on the six default walls, 16 trials each, it re-planned 105
+    placements against 76 and set aside 181 stones against 206, but ended with about as many
+    stones in place (10.16 a wall against 10.04) at more poor placements (0.065 against 0.055),
+    collapses the same (3 executions of 96; ``results/execution-relaxed.md`` against
+    ``results/execution.md``)."""
 
     half_size_m: float = 0.006
     grid_step_m: float = 0.006
