@@ -316,9 +316,10 @@ class ReplanConfig:
     Re-planning every placement swaps the planner's poses, which passed its tilt and
     fresh-world checks, for poses that passed only the stand above.
 
-    With ``set_aside``, a stone for which neither the planned pose nor a re-planned one is a
-    success on the observed structure is set aside (not placed; outcome ``set_aside``) rather
-    than placed as planned. Measured on the six default walls (4 trials each), every collapse
+    With ``set_aside``, a stone whose planned pose is no success on the observed structure and
+    for which no re-planned pose stands there is set aside (not placed; outcome ``set_aside``)
+    rather than placed as planned. Rates count a set-aside stone as one of the plan's stones, so
+    open and closed loop share their denominators (per planned stone, not per stone placed). Measured on the six default walls (4 trials each), every collapse
     of the closed loop without it came at such a fallback.
 
     With ``relax_filter``, a wall's re-planned pose is chosen by the relaxed hierarchical filter
@@ -1141,7 +1142,7 @@ def stone_table(groups: list[dict], label: str = "") -> list[str]:
 
 def trial_grid(report: ExecutionReport, limit: int = 12) -> list[str]:
     """Table 2's grid: a column per trial, a row per stone; ✓ success, × poor placement (the
-    stone drops or is off its pose), C structure collapse."""
+    stone drops or is off its pose), C structure collapse, - set aside (closed loop)."""
     trials = report.trials[:limit]
     mark = {"success": "✓", "poor_placement": "×", "collapse": "C", "set_aside": "-"}
     n = max((len(t.steps) for t in trials), default=0)

@@ -121,8 +121,8 @@ def add_replan_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--place-anyway",
         action="store_true",
-        help="where no pose is a success on the observed structure, place the stone as planned "
-        "(default: set it aside)",
+        help="where neither the planned pose is a success nor a re-planned one stands on the "
+        "observed structure, place the stone as planned (default: set it aside)",
     )
 
 
@@ -256,7 +256,16 @@ def cmd_execute(args) -> int:
             if arm is not None:
                 paths.append(arm_gif(plan, errors, config, args, out / "execution.gif"))
             else:
-                execute_trial(plan, errors, config, args.seed, 0, args.closed_loop, frames=frames)
+                execute_trial(
+                    plan,
+                    errors,
+                    config,
+                    args.seed,
+                    0,
+                    args.closed_loop,
+                    replan_from(args),
+                    frames=frames,
+                )
                 paths.append(
                     execution_gif(
                         frames, out / "execution.gif", f"{Path(args.plan).parent.name} trial 1"
@@ -323,6 +332,7 @@ def arm_gif(plan, errors, config, args, path: Path, every_steps: int = 80) -> Pa
         args.seed,
         0,
         args.closed_loop,
+        replan_from(args),
         arm=ArmConfig(frame_every_steps=every_steps),
         on_frame=lambda w: images.append(Image.fromarray(render_frame(w, eye, look))),
     )
@@ -585,7 +595,7 @@ def register(subparsers, bench_subparsers) -> None:
         "--closed-loop",
         action="store_true",
         help="observe the structure after each placement; re-plan the next one against it where "
-        "its planned pose would not be a success there, and set aside a stone no pose succeeds for",
+        "its planned pose would not be a success there, and set aside a stone no pose stands for",
     )
     add_error_options(ex)
     add_replan_options(ex)
