@@ -53,8 +53,8 @@ class FeasibleConfig:
     as without the screen are released, those that promise the best support
     (:func:`support_margins`), so that positions where the structure offers a bed get more of
     them: where the stone first comes within ``screen_gap_m`` of the structure, its CoM should
-    lie over those points, as a body at rest on supports has it. The structure's height is read off a map of pitch
-    ``screen_grid_m`` for this. Physics still decides each candidate, as in the paper: the screen
+    lie over those points, as a body at rest on supports has it. The structure's height is read
+    off a map of pitch ``screen_grid_m`` for this. Physics still decides each candidate, as in the paper: the screen
     only chooses which orientations are worth a drop.
 
     ``reseed`` (beyond the paper): a candidate that came to rest, but too far from where it was

@@ -249,23 +249,12 @@ def cmd_execute(args) -> int:
         atomic_write_text(out / "execution.md", markdown(report, command)),
     ]
     if args.gif:
-        from drystack.execute import execute_trial
-
         frames: list = []
         with progress_bar("drawing execution.gif", 1) as update:
             if arm is not None:
                 paths.append(arm_gif(plan, errors, config, args, out / "execution.gif"))
             else:
-                execute_trial(
-                    plan,
-                    errors,
-                    config,
-                    args.seed,
-                    0,
-                    args.closed_loop,
-                    replan_from(args),
-                    frames=frames,
-                )
+                first_trial(plan, errors, config, args, frames=frames)
                 paths.append(
                     execution_gif(
                         frames, out / "execution.gif", f"{Path(args.plan).parent.name} trial 1"
@@ -281,6 +270,34 @@ def cmd_execute(args) -> int:
     return 0
 
 
+def first_trial(plan, errors, config, args, **drawing):
+    """Trial 1 of ``drystack execute``'s options, for drawing (``drawing``: execute_trial's
+    ``frames``, ``arm`` and ``on_frame``)."""
+    from drystack.execute import execute_trial
+
+    return execute_trial(
+        plan, errors, config, args.seed, 0, args.closed_loop, replan_from(args), **drawing
+    )
+
+
+def save_gif(images: list, path: Path, frame_ms: int, last_ms: int) -> Path:
+    """``images`` (PIL) as a looping GIF at ``path``, each shown ``frame_ms``, the last
+    ``last_ms``; written atomically."""
+    import io
+
+    from PIL import Image
+
+    from drystack.fileio import atomic_write_bytes
+
+    images = [im.convert("P", palette=Image.Palette.ADAPTIVE) for im in images]
+    buf = io.BytesIO()
+    durations = [frame_ms] * (len(images) - 1) + [last_ms]
+    images[0].save(
+        buf, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
+    )
+    return atomic_write_bytes(path, buf.getvalue())
+
+
 def execution_gif(frames: list, path: Path, title: str) -> Path:
     """A GIF with one frame per placement of an execution: the stones where they really are."""
     import io
@@ -288,7 +305,6 @@ def execution_gif(frames: list, path: Path, title: str) -> Path:
     import numpy as np
     from PIL import Image
 
-    from drystack.fileio import atomic_write_bytes
     from drystack.render import Placed, render_png
 
     pts = [pose.apply(stone.vertices) for stone, pose, _ in frames[-1]] if frames else []
@@ -301,48 +317,30 @@ def execution_gif(frames: list, path: Path, title: str) -> Path:
         png = render_png(
             items, None, f"{title} - placement {k} of {len(frames)}", 300, (9.0, 4.5), 80, (lo, hi)
         )
-        images.append(Image.open(io.BytesIO(png)).convert("P", palette=Image.Palette.ADAPTIVE))
-    buf = io.BytesIO()
-    durations = [600] * (len(images) - 1) + [2500]
-    images[0].save(
-        buf, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
-    )
-    return atomic_write_bytes(path, buf.getvalue())
+        images.append(Image.open(io.BytesIO(png)))
+    return save_gif(images, path, 600, 2500)
 
 
 def arm_gif(plan, errors, config, args, path: Path, every_steps: int = 80) -> Path:
     """Trial 1 executed by the arm, drawn by PyBullet's renderer every ``every_steps`` steps."""
-    import io
-
     import numpy as np
     from PIL import Image
 
     from drystack.arm import ArmConfig, render_frame
-    from drystack.execute import execute_trial
-    from drystack.fileio import atomic_write_bytes
 
     centre = np.mean([s.pose.p[:2] for s in plan.steps], axis=0)
     eye = (centre[0] + 0.55, centre[1] + 0.75, 0.55)
     look = (centre[0] + 0.05, centre[1] - 0.2, 0.05)
     images = []
-    execute_trial(
+    first_trial(
         plan,
         errors,
         config,
-        args.seed,
-        0,
-        args.closed_loop,
-        replan_from(args),
+        args,
         arm=ArmConfig(frame_every_steps=every_steps),
         on_frame=lambda w: images.append(Image.fromarray(render_frame(w, eye, look))),
     )
-    images = [im.convert("P", palette=Image.Palette.ADAPTIVE) for im in images]
-    buf = io.BytesIO()
-    durations = [80] * (len(images) - 1) + [2000]
-    images[0].save(
-        buf, format="GIF", save_all=True, append_images=images[1:], duration=durations, loop=0
-    )
-    return atomic_write_bytes(path, buf.getvalue())
+    return save_gif(images, path, 80, 2000)
 
 
 # ---------------------------------------------------------------------------------------------
