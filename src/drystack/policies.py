@@ -27,13 +27,16 @@ from drystack.features import Features
 
 @dataclass(frozen=True)
 class Candidate:
-    """A feasible pose with its features, the target's verdict on its top slope, and where
-    along the wall the stone then lies (its x-range, m; None where the target has no length)."""
+    """A feasible pose with its features, the target's verdict on its top slope, where along
+    the wall the stone then lies (its x-range, m; None where the target has no length), and for
+    the tower's look-ahead, how many poses the next stones found on it (``future``; -1: the
+    tower did not stand with it; None: not looked ahead)."""
 
     pose: FeasiblePose
     features: Features
     inward: bool
     x_range_m: tuple[float, float] | None = None
+    future: int | None = None
 
 
 @dataclass(frozen=True)
@@ -184,15 +187,29 @@ WALL_POLICIES: dict[str, Callable[[], Policy]] = {
 # Towers (Section 4.2.1): the paper's tower filter and the baselines of Furrer et al.
 
 
+TOWER_FILTERS = ("area", "distance", "slope")
+"""The paper's tower filters, in its order: support area >= the mean, distance to the previous
+stone <= the mean, top slope <= the mean."""
+
+
 class TowerFilter(Policy):
     """The paper's hierarchical filter for towers (Section 4.2.1): "the filter contains contact
     polygon area C, distance r, and top surface slope", each against the mean, as the wall
     filter's are. Filter 1 keeps support areas >= the mean over X_F; Filter 2 keeps distances
     |r| to the previous stone's CoM <= the mean over X_F1; Filter 3 keeps top slopes <= the mean
     over X_F2 (a flatter top for the next stone). A pose is then drawn at random from X_F3.
+
+    ``filters`` (for the ablation): which of :data:`TOWER_FILTERS` apply, in what order; each
+    compares with the mean over the set the filter before it left.
     """
 
     name = "proposed"
+
+    def __init__(self, filters: tuple[str, ...] = TOWER_FILTERS):
+        unknown = set(filters) - set(TOWER_FILTERS)
+        if unknown:
+            raise ValueError(f"unknown tower filters: {', '.join(sorted(unknown))}")
+        self.filters = tuple(filters)
 
     def choose(self, candidates, context, rng):
         idx = np.arange(len(candidates))
@@ -200,19 +217,42 @@ class TowerFilter(Policy):
         if len(idx) == 0:
             return Decision(None, sizes)
         f = [c.features for c in candidates]
-        # Filter 1: contact polygon area at least the mean over X_F.
-        area = np.array([x.support_area_m2 for x in f])
-        idx = idx[at_least_mean(area)]
-        sizes["X_F1"] = len(idx)
-        # Filter 2: distance to the previous stone at most the mean over X_F1.
-        dist = -np.array([_distance(f[i]) for i in idx])
-        idx = idx[at_least_mean(dist)]
-        sizes["X_F2"] = len(idx)
-        # Filter 3: top slope at most the mean over X_F2.
-        slope = -np.array([f[i].top_slope_rad for i in idx])
-        idx = idx[at_least_mean(slope)]
-        sizes["X_F3"] = len(idx)
+        for k, name in enumerate(self.filters, start=1):
+            # larger is better for each score, so each filter keeps score >= its mean
+            if name == "area":
+                score = np.array([f[i].support_area_m2 for i in idx])
+            elif name == "distance":
+                score = -np.array([_distance(f[i]) for i in idx])
+            else:
+                score = -np.array([f[i].top_slope_rad for i in idx])
+            idx = idx[at_least_mean(score)]
+            sizes[f"X_F{k}"] = len(idx)
         return Decision(int(idx[rng.integers(len(idx))]), sizes)
+
+
+class LookaheadPolicy(Policy):
+    """Beyond the paper: the candidate on which the next stones find the most poses.
+
+    The tower planner looks ahead for it (:class:`~drystack.towers.LookaheadConfig`): each
+    candidate it looks at is placed in a copy of the world, must stand there, and is scored by
+    the number of feasible poses that a few of the remaining stones then find on top of it
+    (``Candidate.future``). A tower stops when a placement finds no pose, far more often than
+    because a placed stone fell (``results/table1.md``), so this ranks what ends towers; ties
+    are broken at random. Candidates not looked at, or that did not stand, are never chosen.
+    """
+
+    name = "lookahead"
+
+    def choose(self, candidates, context, rng):
+        sizes = {"X_F": len(candidates)}
+        scored = [i for i, c in enumerate(candidates) if c.future is not None and c.future >= 0]
+        sizes["looked_ahead"] = sum(c.future is not None for c in candidates)
+        sizes["stood"] = len(scored)
+        if not scored:
+            return Decision(None, sizes)
+        best = max(candidates[i].future for i in scored)
+        top = [i for i in scored if candidates[i].future == best]
+        return Decision(int(top[rng.integers(len(top))]) if len(top) > 1 else top[0], sizes)
 
 
 def _distance(f: Features) -> float:
@@ -327,6 +367,11 @@ TOWER_METHODS = (
 )
 """The methods of the tower experiment (Fig. 5 and Table 1), in the paper's order."""
 
+EXTRA_TOWER_METHODS = ("broad-filter", "lookahead")
+"""Tower methods beyond the paper, not in the paper's ``all``: ``broad-filter``, the paper's
+tower filter with the planner's broadest stones first and every placement verified as rebuilt
+(:data:`drystack.towers.METHOD_PLANNER`), and ``lookahead`` (:class:`LookaheadPolicy`)."""
+
 
 def tower_policy(
     method: str, weights: CostWeights | None = None, local_search: bool = True
@@ -337,9 +382,16 @@ def tower_policy(
         return RandomPolicy()
     if method == "proposed":
         return TowerFilter()
+    if method == "lookahead":
+        return LookaheadPolicy()
+    if method == "broad-filter":
+        policy = TowerFilter()
+        policy.name = method
+        return policy
     if method in COST_TERMS:
         return CostPolicy(method, {method: 1.0})
     if method == "weighted":
         w = weights if weights is not None else unit_weights()
         return CostPolicy("weighted", w.as_terms(), local_search=local_search)
-    raise ValueError(f"unknown tower method '{method}' (choose from {', '.join(TOWER_METHODS)})")
+    names = ", ".join((*TOWER_METHODS, *EXTRA_TOWER_METHODS))
+    raise ValueError(f"unknown tower method '{method}' (choose from {names})")

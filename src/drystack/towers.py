@@ -37,7 +37,14 @@ from drystack.features import Features, pose_features
 from drystack.geometry import translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
-from drystack.policies import Candidate, CostPolicy, PlacementContext, Policy, TowerFilter
+from drystack.policies import (
+    Candidate,
+    CostPolicy,
+    LookaheadPolicy,
+    PlacementContext,
+    Policy,
+    TowerFilter,
+)
 from drystack.stones import Stone
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower
@@ -76,9 +83,35 @@ class LocalSearchConfig:
 
 
 @dataclass(frozen=True)
+class LookaheadConfig:
+    """The look-ahead of :class:`~drystack.policies.LookaheadPolicy` (beyond the paper).
+
+    Per trial stone, at most ``candidates`` of its poses that continue the tower (drawn at
+    random when there are more) are each placed in a copy of the world built from the
+    structure's state (:meth:`~drystack.physics.World.from_snapshot`); the tower must stand
+    there for the commit check's time and tolerance; then ``probe_stones`` of the other
+    remaining stones (the same ones, with the same random draws, for every candidate of the
+    trial) are released over the footprint centred on it, ``orientations_per_position`` each
+    per position, and the poses that continue the tower on it are counted.
+    """
+
+    candidates: int = 6
+    probe_stones: int = 2
+    orientations_per_position: int = 2
+
+
+STONE_ORDERS = ("random", "broad-first")
+
+
+@dataclass(frozen=True)
 class TowerConfig:
     """Tower planner settings; units in the names. ``max_trials`` is Algorithm 3's maximum
-    number of stones tried per placement."""
+    number of stones tried per placement. ``stone_order``: which stones those are, ``random``
+    (Algorithm 3) or ``broad-first`` (beyond the paper: the remaining stones of the largest
+    footprint, largest times middle extent, as a mason builds a pillar broad stones first).
+    ``verify_commit_s`` > 0 (beyond the paper; 0: off): a stone is kept only if the plan so far
+    stands that long, within ``verify_tolerance_m``, when rebuilt from its file's poses alone,
+    as ``drystack verify`` and the tower experiment's height rebuild it."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", orientations_per_position=6)
@@ -90,10 +123,42 @@ class TowerConfig:
     fresh_stand_s: float = 0.0
     max_commits: int = 3
     local_search: LocalSearchConfig = field(default_factory=LocalSearchConfig)
+    lookahead: LookaheadConfig = field(default_factory=LookaheadConfig)
+    stone_order: str = "random"
+    verify_commit_s: float = 0.0
+    verify_tolerance_m: float = 0.01
     support: SupportConfig = field(default_factory=SupportConfig)
 
+    def __post_init__(self):
+        if self.stone_order not in STONE_ORDERS:
+            raise ValueError(
+                f"unknown stone order '{self.stone_order}' (choose from {', '.join(STONE_ORDERS)})"
+            )
+
     def to_json(self) -> dict:
-        return asdict(self)
+        d = asdict(self)
+        # settings added after results/ was written are recorded only where they differ from
+        # the paper's, so that the committed run folders still resume
+        if d["stone_order"] == "random":
+            del d["stone_order"]
+        if d["verify_commit_s"] == 0.0:
+            del d["verify_commit_s"], d["verify_tolerance_m"]
+        if self.lookahead == LookaheadConfig():
+            del d["lookahead"]
+        return d
+
+
+METHOD_PLANNER: dict[str, dict] = {
+    "broad-filter": {"stone_order": "broad-first", "verify_commit_s": 5.0},
+}
+"""Planner settings that are part of a tower method (beyond the paper): ``broad-filter`` tries
+the broadest stones first and keeps a stone only if the plan so far verifies (5 s, as the tower
+experiment measures heights). They override the experiment's settings for that method."""
+
+
+def method_config(method: str, config: TowerConfig) -> TowerConfig:
+    """``config`` with the planner settings of ``method`` (:data:`METHOD_PLANNER`)."""
+    return replace(config, **METHOD_PLANNER.get(method, {}))
 
 
 def local_pose_search(
@@ -314,6 +379,72 @@ class TowerPlanner:
         )
         return Candidate(fp, feats, True)
 
+    def _look_ahead(self, stone: Stone, candidates: list[Candidate], level: int):
+        """The candidates, those looked at scored (``future``; see :class:`LookaheadConfig`)."""
+        cfg, world = self.config.lookahead, self.world
+        if not candidates:
+            return candidates
+        rng = np.random.default_rng(self.rng.integers(2**63))
+        look = np.arange(len(candidates))
+        if len(look) > cfg.candidates:
+            look = np.sort(rng.choice(len(look), cfg.candidates, replace=False))
+        others = [s for s in self.remaining if s is not stone]
+        probes = [others[i] for i in rng.permutation(len(others))[: cfg.probe_stones]]
+        probe_seed = int(rng.integers(2**63))
+        probe_config = replace(
+            self.config.feasible, orientations_per_position=cfg.orientations_per_position
+        )
+        snapshot = world.refresh()
+        stones = {s.id: s for s in self.stones}
+        out = list(candidates)
+        for i in look:
+            with World.from_snapshot(snapshot, stones, self.config.physics) as copy:
+                out[i] = replace(
+                    candidates[i],
+                    future=self._future(
+                        copy, stone, candidates[i], probes, probe_config, probe_seed, level
+                    ),
+                )
+        return out
+
+    def _future(
+        self,
+        copy: World,
+        stone: Stone,
+        cand: Candidate,
+        probes: list[Stone],
+        probe_config: FeasibleConfig,
+        probe_seed: int,
+        level: int,
+    ) -> int:
+        """Poses the ``probes`` find on the stone placed at ``cand`` in ``copy``; -1 when the
+        tower does not stand with it there."""
+        config = self.config
+        place(copy, stone, cand.pose, config.feasible)
+        body = copy.body(stone)
+        poses = {b: copy.pose(b) for b in [*(p.body for p in self.placed), body]}
+        copy.step(int(round(config.commit_seconds / config.physics.timestep_s)))
+        if not copy.held_still(poses, config.commit_tolerance_m):
+            return -1
+        now = copy.pose(body)
+        hull = now.apply(np.vstack(stone.parts))
+        top = PlacedStone(
+            body,
+            stone.id,
+            level,
+            "tower",
+            tuple(now.position),
+            (float(hull[:, 0].min()), float(hull[:, 0].max())),
+        )
+        region = self.tower.region(top.com[:2])
+        found = 0
+        for k, probe in enumerate(probes):
+            run = feasible_poses(
+                copy, probe, region, probe_config, np.random.default_rng([probe_seed, k])
+            )
+            found += sum(self.tower.admits(fp, top, copy.ground) for fp in run.poses)
+        return found
+
     # -- Algorithm 3 --------------------------------------------------------------------------
 
     def _place(self, level: int) -> str | None:
@@ -324,15 +455,20 @@ class TowerPlanner:
         context = PlacementContext(role="tower", course=level)
         record = {"level": level, "placed": None, "trials": []}
         self.records.append(record)
-        search = isinstance(self.policy, CostPolicy) and self.policy.local_search
-        unstable = False
+        lookahead = isinstance(self.policy, LookaheadPolicy)
+        fallback = None
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
-        for trial, stone in enumerate(order[: config.max_trials], start=1):
+        if config.stone_order == "broad-first":
+            order.sort(key=lambda s: -s.extents_m[0] * s.extents_m[1])
+        order = order[: config.max_trials]
+        for trial, stone in enumerate(order, start=1):
             run_rng = np.random.default_rng(self.rng.integers(2**63))
             run = feasible_poses(world, stone, region, config.feasible, run_rng, pool=self.pool)
             candidates = [
                 c for c in (self._candidate(stone, fp, top) for fp in run.poses) if c is not None
             ]
+            if lookahead:
+                candidates = self._look_ahead(stone, candidates, level)
             decision = self.policy.choose(candidates, context, self.rng)
             trace = {
                 "stone": stone.id,
@@ -344,55 +480,105 @@ class TowerPlanner:
                 "unstable": 0,
             }
             record["trials"].append(trace)
-            pool = list(candidates)
-            for _ in range(config.max_commits):
-                if decision.index is None:
-                    break
-                chosen = pool[decision.index]
-                if search:
-                    chosen, trace["local_search"] = local_pose_search(
-                        world,
-                        stone,
-                        chosen,
-                        self.policy.cost,
-                        lambda fp, s=stone, t=top: self._candidate(s, fp, t),
-                        config.feasible,
-                        config.local_search,
+            attempt = (trial, stone, run, candidates, decision, trace)
+            if (
+                lookahead
+                and decision.index is not None
+                and candidates[decision.index].future == 0
+                and trial < len(order)
+            ):
+                # beyond the paper: no next stone found a pose on it; try another stone first
+                # and come back to this one if none does better
+                trace["deferred"] = True
+                fallback = fallback or attempt
+                continue
+            if self._commit_choice(level, top, context, *attempt):
+                return None
+        if fallback is not None and self._commit_choice(level, top, context, *fallback):
+            return None
+        return "unstable" if any(t["unstable"] for t in record["trials"]) else "no_feasible_pose"
+
+    def _commit(self, stone: Stone, chosen: Candidate, step: Step) -> bool:
+        """The commit check (:func:`commit`), and with ``verify_commit_s`` > 0 also: the plan
+        with ``step`` added stands that long when rebuilt from its poses alone, as
+        :func:`~drystack.verify.verify` rebuilds it; else the structure is put back."""
+        world, config = self.world, self.config
+        if config.verify_commit_s <= 0:
+            return commit(world, stone, chosen.pose, [p.body for p in self.placed], config)
+        from drystack.verify import verify
+
+        before = world.save_state()
+        try:
+            if not commit(world, stone, chosen.pose, [p.body for p in self.placed], config):
+                return False
+            plan = Plan(
+                self.tower.to_json(), {s.id: s for s in self.stones}, [*self.steps, step], 0
+            )
+            if verify(
+                plan, config.verify_commit_s, config.verify_tolerance_m, config.physics
+            ).passed:
+                return True
+            world.restore_state(before)
+            world.set_static(world.body(stone), True)
+            return False
+        finally:
+            world.remove_state(before)
+
+    def _commit_choice(
+        self, level, top, context, trial, stone, run, candidates, decision, trace
+    ) -> bool:
+        """Commit the policy's choice, or its next ones when the tower does not stand with it
+        (up to ``max_commits``); whether the stone was placed."""
+        world, config = self.world, self.config
+        search = isinstance(self.policy, CostPolicy) and self.policy.local_search
+        pool = list(candidates)
+        for _ in range(config.max_commits):
+            if decision.index is None:
+                return False
+            chosen = pool[decision.index]
+            if search:
+                chosen, trace["local_search"] = local_pose_search(
+                    world,
+                    stone,
+                    chosen,
+                    self.policy.cost,
+                    lambda fp, s=stone, t=top: self._candidate(s, fp, t),
+                    config.feasible,
+                    config.local_search,
+                )
+            step = Step(
+                stone=stone.id,
+                pose=chosen.pose.pose,
+                course=level,
+                role="tower",
+                filter_sizes=decision.sizes,
+                features=chosen.features.to_json(),
+                trial=trial,
+                candidates=run.tried,
+            )
+            if self._commit(stone, chosen, step):
+                body = world.body(stone)
+                pose = world.pose(body)
+                hull = pose.apply(np.vstack(stone.parts))
+                self.placed.append(
+                    PlacedStone(
+                        body,
+                        stone.id,
+                        level,
+                        "tower",
+                        tuple(pose.position),
+                        (float(hull[:, 0].min()), float(hull[:, 0].max())),
                     )
-                if commit(world, stone, chosen.pose, [p.body for p in self.placed], config):
-                    body = world.body(stone)
-                    pose = world.pose(body)
-                    hull = pose.apply(np.vstack(stone.parts))
-                    self.placed.append(
-                        PlacedStone(
-                            body,
-                            stone.id,
-                            level,
-                            "tower",
-                            tuple(pose.position),
-                            (float(hull[:, 0].min()), float(hull[:, 0].max())),
-                        )
-                    )
-                    self.remaining.remove(stone)
-                    step = Step(
-                        stone=stone.id,
-                        pose=chosen.pose.pose,
-                        course=level,
-                        role="tower",
-                        filter_sizes=decision.sizes,
-                        features=chosen.features.to_json(),
-                        trial=trial,
-                        candidates=run.tried,
-                    )
-                    self.steps.append(step)
-                    record["placed"] = stone.id
-                    return None
-                # It passed the feasible test but the tower did not stand: choose again.
-                trace["unstable"] += 1
-                unstable = True
-                pool.pop(decision.index)
-                decision = self.policy.choose(pool, context, self.rng)
-        return "unstable" if unstable else "no_feasible_pose"
+                )
+                self.remaining.remove(stone)
+                self.steps.append(step)
+                self.records[-1]["placed"] = stone.id
+                return True
+            # It passed the feasible test but the tower did not stand: choose again.
+            trace["unstable"] += 1
+            pool.pop(decision.index)
+            decision = self.policy.choose(pool, context, self.rng)
+        return False
 
 
 def plan_tower(

@@ -15,15 +15,16 @@ DEFAULT_WEIGHTS = Path("results/weighted_weights.json")
 
 def _methods(spec: str) -> list[str]:
     from drystack.errors import DrystackError
-    from drystack.policies import TOWER_METHODS
+    from drystack.policies import EXTRA_TOWER_METHODS, TOWER_METHODS
 
     if spec == "all":
         return list(TOWER_METHODS)
+    known = (*TOWER_METHODS, *EXTRA_TOWER_METHODS)
     methods = [m.strip() for m in spec.split(",") if m.strip()]
-    bad = [m for m in methods if m not in TOWER_METHODS]
+    bad = [m for m in methods if m not in known]
     if bad or not methods:
         raise DrystackError(
-            f"unknown method '{bad[0] if bad else spec}' (choose from all, {', '.join(TOWER_METHODS)})"
+            f"unknown method '{bad[0] if bad else spec}' (choose from all, {', '.join(known)})"
         )
     return list(dict.fromkeys(methods))
 
@@ -49,6 +50,8 @@ def _tower_setup(args):
         max_trials=args.max_trials,
         support=SupportConfig(method=args.support),
         fresh_stand_s=args.fresh_stand,
+        stone_order=args.stone_order,
+        verify_commit_s=args.verify_commit,
     )
     return tower, config
 
@@ -93,11 +96,12 @@ def cmd_tower(args) -> int:
     )
     from drystack.plan import stage_stones
     from drystack.policies import tower_policy
-    from drystack.towers import plan_tower
+    from drystack.towers import method_config, plan_tower
     from drystack.verify import verify
 
     out = Path(args.out)
     tower, config = _tower_setup(args)
+    config = method_config(args.method, config)
     weights = _weights_for(args, args.method == "weighted")
     stones = load_stones(args)
     out.mkdir(parents=True, exist_ok=True)
@@ -265,6 +269,99 @@ def cmd_bench_towers(args) -> int:
     return 0
 
 
+def cmd_bench_ablation(args) -> int:
+    """``drystack bench ablation``: the variants of the paper's tower filter on the same towers."""
+    import time
+
+    from rich.table import Table
+
+    from drystack.bench.ablation import AblationExperiment, paired_difference, variants
+    from drystack.bench.ablation import write_ablation_reports as write_reports
+    from drystack.bench.executor import Executor
+    from drystack.bench.towers import read_rows, run_experiment, summarise
+    from drystack.cli import console, err_console, load_stones, progress_bar
+    from drystack.errors import DrystackError
+
+    executor = Executor(args.executor, args.workers, args.address)
+    tower, config = _tower_setup(args)
+    table = variants(config)
+    names = list(table) if args.variants == "all" else [v.strip() for v in args.variants.split(",")]
+    bad = [n for n in names if n not in table]
+    if bad or not names:
+        raise DrystackError(
+            f"unknown variant '{bad[0] if bad else args.variants}' (choose from all, {', '.join(table)})"
+        )
+    names = list(dict.fromkeys(names))
+    experiment = AblationExperiment(tuple(load_stones(args)), args.seed, tower, config)
+    out = Path(args.out)
+    command = " ".join(
+        [
+            "drystack bench ablation",
+            f"--variants {args.variants}",
+            f"--towers {args.towers}",
+            f"--stones {args.stones}"
+            if args.stones
+            else f"--generate {args.generate or 'shale:23'}",
+            f"--seed {args.seed} --max-stones {args.max_stones} --footprint {args.footprint:g}",
+            f"--orientations {args.orientations} --max-trials {args.max_trials}",
+            f"--dynamics {args.dynamics} --support {args.support} --workers {args.workers}",
+            f"--fresh-stand {args.fresh_stand:g} --stone-order {args.stone_order}",
+            f"--verify-commit {args.verify_commit:g}",
+            f"--out {args.out}",
+        ]
+    )
+
+    def note(rows):
+        return (
+            f"{len(rows)} towers; tower i of every variant has the same seed. Command: "
+            f"`{command}`. CI: mean +- t(0.975, n-1) s.d. / sqrt(n); the paired difference's "
+            "CI the same over the towers' differences."
+        )
+
+    t0 = time.perf_counter()
+    with progress_bar("towers", len(names) * args.towers) as update:
+
+        def progress(done, total, row):
+            update(done, total)
+            if row is not None and not err_console.is_terminal:
+                err_console.print(
+                    f"[{done}/{total}] {row['method']} tower {row['tower']}: {row['stones']} stones "
+                    f"({row['stop_reason']}, {row['seconds']:.0f} s)",
+                    highlight=False,
+                    markup=False,
+                    soft_wrap=True,
+                )
+
+        try:
+            rows = run_experiment(experiment, names, args.towers, out, executor, progress)
+        except KeyboardInterrupt:
+            rows = read_rows(out / "towers.csv")
+            write_reports(rows, table, out, note(rows))
+            err_console.print(
+                f"interrupted: {len(rows)} towers kept in {out / 'towers.csv'}; run the same command to resume"
+            )
+            raise
+    md, png = write_reports(rows, table, out, note(rows))
+    shown = Table(title=f"Ablation of the tower filter ({args.towers} towers per variant)")
+    for col in ("variant", "towers", "mean stones", "95 % CI", "minus paper (paired)"):
+        shown.add_column(col, justify="left" if col == "variant" else "right")
+    by = {s.method: s for s in summarise(rows)}
+    for s in (by[n] for n in table if n in by):
+        _, d, h = paired_difference(rows, s.method, "paper")
+        shown.add_row(
+            s.method,
+            str(s.towers),
+            f"{s.mean:.2f}",
+            f"{s.low:.2f} - {s.high:.2f}",
+            "" if s.method == "paper" else f"{d:+.2f} ({d - h:+.2f} to {d + h:+.2f})",
+        )
+    console.print(shown)
+    console.print(f"{time.perf_counter() - t0:.0f} s for the towers run now")
+    for p in (out / "towers.csv", md, png):
+        console.print(f"wrote {p}")
+    return 0
+
+
 def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
     from drystack.cli import err_console
 
@@ -299,6 +396,8 @@ def _command(args) -> str:
         f"--dynamics {args.dynamics}",
         f"--support {args.support}",
         f"--fresh-stand {args.fresh_stand:g}",
+        f"--stone-order {args.stone_order}",
+        f"--verify-commit {args.verify_commit:g}",
         f"--tune-towers {args.tune_towers}",
         f"--tune-calls {args.tune_calls}",
         f"--workers {args.workers}",
@@ -354,6 +453,21 @@ def _tower_options(p: argparse.ArgumentParser) -> None:
         f"the stone's surface within 1 mm of the structure (default {SupportConfig().method})",
     )
     p.add_argument(
+        "--stone-order",
+        choices=("random", "broad-first"),
+        default="random",
+        help="the stones tried per placement: at random (default, the paper) or the broadest "
+        "first (largest times middle extent)",
+    )
+    p.add_argument(
+        "--verify-commit",
+        type=non_negative_float,
+        default=0.0,
+        metavar="S",
+        help="keep a stone only if the plan so far stands S seconds when rebuilt from its "
+        "poses, as the height is measured (default 0: off)",
+    )
+    p.add_argument(
         "--fresh-stand",
         type=non_negative_float,
         default=0.0,
@@ -371,7 +485,7 @@ def _tower_options(p: argparse.ArgumentParser) -> None:
 def register(subparsers, bench_subparsers) -> None:
     """Add ``drystack tower`` and ``drystack bench towers`` to the ``drystack`` parser."""
     from drystack.cli import add_stone_source
-    from drystack.policies import TOWER_METHODS
+    from drystack.policies import EXTRA_TOWER_METHODS, TOWER_METHODS
 
     tw = subparsers.add_parser(
         "tower",
@@ -383,7 +497,7 @@ def register(subparsers, bench_subparsers) -> None:
         ),
     )
     add_stone_source(tw)
-    tw.add_argument("--method", choices=TOWER_METHODS, default="proposed")
+    tw.add_argument("--method", choices=(*TOWER_METHODS, *EXTRA_TOWER_METHODS), default="proposed")
     _tower_options(tw)
     tw.add_argument(
         "--no-local-search",
@@ -413,7 +527,11 @@ def register(subparsers, bench_subparsers) -> None:
         ),
     )
     add_stone_source(bt)
-    bt.add_argument("--methods", default="all", help="all, or a comma-separated list of methods")
+    bt.add_argument(
+        "--methods",
+        default="all",
+        help="all (the paper's eight), or a comma-separated list of methods (lookahead too)",
+    )
     bt.add_argument("--towers", type=positive_int, default=150, help="towers per method")
     _tower_options(bt)
     bt.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
@@ -432,3 +550,24 @@ def register(subparsers, bench_subparsers) -> None:
     bt.add_argument("--tune-calls", type=positive_int, default=10, help="evaluations of the tuning")
     bt.add_argument("--out", required=True, metavar="DIR")
     bt.set_defaults(func=cmd_bench_towers)
+
+    ab = bench_subparsers.add_parser(
+        "ablation",
+        help="the paper's tower filter with each filter removed, reordered, other support",
+        description=(
+            "Plan TOWERS towers per variant of the paper's tower filter (each filter removed, the "
+            "filters reversed, no filter, the other support polygon), tower i of every variant "
+            "from the same seed, and write towers.csv, ablation.md (mean stones, 95 % CI, paired "
+            "difference from the paper's filter) and ablation.png to --out. An interrupted run "
+            "resumes: run the same command again."
+        ),
+    )
+    add_stone_source(ab)
+    ab.add_argument("--variants", default="all", help="all, or a comma-separated list")
+    ab.add_argument("--towers", type=positive_int, default=60, help="towers per variant")
+    _tower_options(ab)
+    ab.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
+    ab.add_argument("--executor", choices=("local", "ray"), default="local")
+    ab.add_argument("--address", metavar="ADDR", help="a running Ray cluster")
+    ab.add_argument("--out", required=True, metavar="DIR")
+    ab.set_defaults(func=cmd_bench_ablation)

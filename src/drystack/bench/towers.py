@@ -32,10 +32,16 @@ from drystack import __version__
 from drystack.bench.executor import Executor
 from drystack.errors import DrystackError
 from drystack.fileio import atomic_write_bytes, atomic_write_json, atomic_write_text, sha256_bytes
-from drystack.policies import TOWER_METHODS, CostWeights, tower_policy
+from drystack.policies import (
+    EXTRA_TOWER_METHODS,
+    TOWER_METHODS,
+    CostWeights,
+    TowerFilter,
+    tower_policy,
+)
 from drystack.stones import Stone
 from drystack.targets import Tower
-from drystack.towers import TowerConfig, plan_tower, verified_height
+from drystack.towers import TowerConfig, method_config, plan_tower, verified_height
 
 RUN_FORMAT = "drystack.towers/1"
 WEIGHTS_FORMAT = "drystack.weights/1"
@@ -61,6 +67,8 @@ LABELS = {
     "deviation-div": "deviation (d)",
     "weighted": "weighted cost",
     "proposed": "proposed (filter)",
+    "broad-filter": "broad-first filter (beyond the paper)",
+    "lookahead": "look-ahead (beyond the paper)",
 }
 
 CSV_FIELDS = (
@@ -93,6 +101,7 @@ class TowerJob:
     local_search: bool = True
     verify_seconds: float = 5.0
     verify_tolerance_m: float = 0.01
+    filters: tuple[str, ...] | None = None
 
 
 def tower_seed(seed: int, method: str, tower_index: int, stream: str = "experiment") -> int:
@@ -109,7 +118,10 @@ def run_tower(job: TowerJob) -> dict:
     import time
 
     t0 = time.perf_counter()
-    policy = tower_policy(job.method, job.weights, job.local_search)
+    if job.filters is not None:  # an ablation variant of the paper's tower filter
+        policy = TowerFilter(job.filters)
+    else:
+        policy = tower_policy(job.method, job.weights, job.local_search)
     plan = plan_tower(list(job.stones), job.tower, policy, job.config, seed=job.seed)
     stood = verified_height(plan, job.verify_seconds, job.verify_tolerance_m)
     m = plan.metrics
@@ -175,7 +187,7 @@ def read_rows(path: Path) -> list[dict]:
 
 def write_rows(path: Path, rows: Iterable[dict]) -> Path:
     """Write ``towers.csv`` atomically, rows in method order, then by tower."""
-    order = {m: i for i, m in enumerate(TOWER_METHODS)}
+    order = {m: i for i, m in enumerate((*TOWER_METHODS, *EXTRA_TOWER_METHODS))}
     rows = sorted(rows, key=lambda r: (order.get(r["method"], 99), r["method"], r["tower"]))
     buf = io.StringIO()
     w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
@@ -219,7 +231,8 @@ def summarise(rows: list[dict]) -> list[MethodSummary]:
     """Mean stones per method with the half-width of a 95 % t confidence interval, methods in
     the paper's order."""
     out = []
-    for m in [*TOWER_METHODS, *sorted({r["method"] for r in rows} - set(TOWER_METHODS))]:
+    known = (*TOWER_METHODS, *EXTRA_TOWER_METHODS)
+    for m in [*known, *sorted({r["method"] for r in rows} - set(known))]:
         h = np.array([r["stones"] for r in rows if r["method"] == m], dtype=float)
         if len(h) == 0:
             continue
@@ -274,6 +287,12 @@ def table1_markdown(rows: list[dict], note: str = "") -> str:
     pairs = [
         (a, b)
         for a, b in (
+            ("broad-filter", "weighted"),
+            ("broad-filter", "random"),
+            ("broad-filter", "proposed"),
+            ("lookahead", "weighted"),
+            ("lookahead", "random"),
+            ("lookahead", "proposed"),
             ("proposed", "weighted"),
             ("proposed", "random"),
             ("weighted", "random"),
@@ -380,7 +399,7 @@ class Experiment:
             tower_seed(self.seed, method, index, stream),
             self.stones,
             self.tower,
-            self.config,
+            method_config(method, self.config),
             self.weights if method == "weighted" else None,
             self.local_search,
             self.verify_seconds,

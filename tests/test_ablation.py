@@ -1,0 +1,250 @@
+"""Issue 8: the tower filter's variants, the ablation experiment and the look-ahead policy."""
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+import trimesh
+from test_policies import cand
+
+from drystack.bench.ablation import (
+    AblationExperiment,
+    ablation_markdown,
+    paired_difference,
+    variants,
+)
+from drystack.cli import main
+from drystack.feasible import FeasibleConfig, feasible_poses
+from drystack.physics import World
+from drystack.policies import LookaheadPolicy, PlacementContext, TowerFilter, tower_policy
+from drystack.stones import stone_from_mesh
+from drystack.targets import Tower
+from drystack.towers import LookaheadConfig, TowerConfig, TowerPlanner, plan_tower
+
+RNG = np.random.default_rng(0)
+TOWER = PlacementContext("tower")
+
+
+def tcand(area=0.001, dist=0.01, slope=0.0, future=None):
+    c = cand(area=area)
+    features = replace(c.features, distance_to_previous_m=dist, top_slope_rad=slope)
+    return replace(c, features=features, future=future)
+
+
+def test_the_tower_filter_applies_its_filters_in_the_order_given():
+    # area mean 0.002: keeps 0, 1; their distance mean 0.02: keeps 0; slope: 0 stays
+    cs = [tcand(0.003, 0.01, 0.3), tcand(0.003, 0.03, 0.0), tcand(0.0, 0.0, 0.0)]
+    d = TowerFilter().choose(cs, TOWER, RNG)
+    assert d.sizes == {"X_F": 3, "X_F1": 2, "X_F2": 1, "X_F3": 1} and d.index == 0
+    # reversed: slope mean 0.1 keeps 1, 2; distance mean 0.015 keeps 2; area keeps 2
+    d = TowerFilter(("slope", "distance", "area")).choose(cs, TOWER, RNG)
+    assert d.sizes == {"X_F": 3, "X_F1": 2, "X_F2": 1, "X_F3": 1} and d.index == 2
+    d = TowerFilter(("distance",)).choose(cs, TOWER, RNG)
+    assert d.sizes == {"X_F": 3, "X_F1": 2}
+    assert TowerFilter(()).choose(cs, TOWER, RNG).sizes == {"X_F": 3}
+    with pytest.raises(ValueError):
+        TowerFilter(("height",))
+
+
+def test_the_lookahead_policy_takes_the_candidate_with_the_most_future_poses():
+    cs = [tcand(future=3), tcand(future=None), tcand(future=7), tcand(future=-1)]
+    d = LookaheadPolicy().choose(cs, TOWER, RNG)
+    assert d.index == 2 and d.sizes == {"X_F": 4, "looked_ahead": 3, "stood": 2}
+    # a candidate not looked at, or one the tower fell with, is never taken
+    d = LookaheadPolicy().choose([tcand(future=None), tcand(future=-1)], TOWER, RNG)
+    assert d.index is None
+    ties = {
+        LookaheadPolicy().choose([tcand(future=2)] * 3, TOWER, np.random.default_rng(s)).index
+        for s in range(20)
+    }
+    assert ties == {0, 1, 2}
+    assert isinstance(tower_policy("lookahead"), LookaheadPolicy)
+
+
+def box(sid, size=(0.08, 0.06, 0.02)):
+    return stone_from_mesh(trimesh.creation.box(size), sid)
+
+
+def pyramid(sid):
+    # a square pyramid 8 cm wide, 3 cm high: thinnest upright, it lies on its base, apex up
+    mesh = trimesh.creation.cone(radius=0.05, height=0.03, sections=4)
+    return stone_from_mesh(mesh, sid)
+
+
+CONFIG = TowerConfig(
+    feasible=FeasibleConfig(sampler="flat", orientations_per_position=2, flat_tilt_deg=0.0),
+    lookahead=LookaheadConfig(candidates=2, probe_stones=1, orientations_per_position=2),
+)
+
+
+@pytest.mark.parametrize("base, expect_future", [(box, True), (pyramid, False)])
+def test_a_box_offers_the_next_stone_poses_and_a_pyramid_none(base, expect_future):
+    stones = [base("a"), box("b")]
+    planner = TowerPlanner(stones, Tower(footprint_m=0.0), LookaheadPolicy(), CONFIG, seed=1)
+    with World(CONFIG.physics) as world:
+        planner.world, planner.placed, planner.remaining = world, [], list(stones)
+        for s in stones:
+            world.body(s)
+        region = planner.tower.region(None)
+        run = feasible_poses(world, stones[0], region, CONFIG.feasible, np.random.default_rng(0))
+        cands = [c for c in (planner._candidate(stones[0], fp, None) for fp in run.poses) if c]
+        assert cands
+        before = world.snapshot()
+        scored = planner._look_ahead(stones[0], cands, 0)
+        assert world.snapshot() == before  # looked ahead in copies: the world is untouched
+    futures = [c.future for c in scored if c.future is not None]
+    assert futures and len(futures) <= 2
+    assert (min(futures) > 0) if expect_future else (max(futures) == 0)
+
+
+def test_a_lookahead_tower_is_the_same_for_the_same_seed():
+    stones = [box(f"b{i}") for i in range(3)]
+    kw = dict(tower=Tower(footprint_m=0.0, max_stones=2), policy=LookaheadPolicy(), config=CONFIG)
+    a, b = (plan_tower(stones, seed=4, **kw) for _ in range(2))
+    assert len(a.steps) == 2
+    assert [(s.stone, s.pose) for s in a.steps] == [(s.stone, s.pose) for s in b.steps]
+    assert all("looked_ahead" in s.filter_sizes for s in a.steps)
+
+
+# -- the ablation ---------------------------------------------------------------------------
+
+
+def test_every_variant_plans_the_same_towers_and_changes_only_its_part():
+    stones = (box("a"), box("b"))
+    exp = AblationExperiment(stones, seed=2, config=TowerConfig())
+    table = variants(TowerConfig())
+    assert list(table)[0] == "paper" and "support-geometric" in table and "no-filter" in table
+    assert "random-order" not in table and "no-verify-commit" not in table
+    jobs = {v: exp.job(v, 3) for v in table}
+    assert len({j.seed for j in jobs.values()}) == 1  # tower 3 of every variant: one seed
+    assert exp.job("paper", 4).seed != jobs["paper"].seed
+    assert jobs["no-area"].filters == ("distance", "slope")
+    assert jobs["reversed"].filters == ("slope", "distance", "area")
+    assert jobs["support-geometric"].config.support.method == "geometric"
+    assert jobs["paper"].config.support.method == "contacts"
+    assert exp.settings()["ablation"] is True
+    with pytest.raises(ValueError):
+        exp.job("no-height", 0)
+
+
+def rows(method, heights):
+    return [
+        {"method": method, "tower": i, "stones": h, "stop_reason": "x"}
+        for i, h in enumerate(heights)
+    ]
+
+
+def test_the_paired_difference_is_taken_tower_by_tower():
+    r = rows("paper", [3, 4, 5, 6]) + rows("no-area", [2, 3, 5, 5])
+    n, d, h = paired_difference(r, "no-area", "paper")
+    assert n == 4 and d == pytest.approx(-0.75)
+    # differences -1, -1, 0, -1: s.d. 0.5, t(0.975, 3) = 3.182
+    assert h == pytest.approx(3.182446 * 0.5 / 2, rel=1e-5)
+    md = ablation_markdown(r, variants(TowerConfig()))
+    assert "| paper | area, distance, slope | contacts | as the experiment | 4 | 4.50 |" in md
+    assert "| no-area | distance, slope | contacts | as the experiment | 4 | 3.75 |" in md
+    assert "-0.75" in md
+
+
+def test_with_the_broad_filter_planner_the_ablation_also_drops_its_planner_parts():
+    from drystack.towers import method_config
+
+    config = method_config("broad-filter", TowerConfig())
+    exp = AblationExperiment((box("a"),), seed=2, config=config)
+    table = variants(config)
+    assert "random-order" in table and "no-verify-commit" in table
+    assert exp.job("random-order", 0).config == replace(config, stone_order="random")
+    assert exp.job("no-verify-commit", 0).config == replace(config, verify_commit_s=0.0)
+    assert exp.job("paper", 0).config == config
+
+
+def test_the_ablation_command_writes_its_table_and_refuses_unknown_variants(tmp_path, capsys):
+    out = tmp_path / "ab"
+    args = [
+        "bench",
+        "ablation",
+        "--generate",
+        "shale:4",
+        "--towers",
+        "1",
+        "--max-stones",
+        "1",
+        "--orientations",
+        "2",
+        "--max-trials",
+        "1",
+        "--variants",
+        "paper,no-slope",
+        "--out",
+        str(out),
+    ]
+    assert main(args) == 0
+    md = (out / "ablation.md").read_text()
+    assert "| paper |" in md and "| no-slope |" in md and (out / "ablation.png").stat().st_size
+    assert main([*args[:-4], "--variants", "no-height", "--out", str(out)]) == 2
+    assert "unknown variant 'no-height'" in capsys.readouterr().err
+
+
+class Refuse(TowerFilter):
+    def choose(self, candidates, context, rng):
+        d = super().choose(candidates, context, rng)
+        return replace(d, index=None)
+
+
+def test_broad_first_tries_the_stones_of_the_largest_footprint_first():
+    sizes = [(0.05, 0.04, 0.02), (0.09, 0.07, 0.02), (0.06, 0.05, 0.02), (0.08, 0.06, 0.02)]
+    stones = [box(f"b{i}", s) for i, s in enumerate(sizes)]
+    config = replace(CONFIG, max_trials=3, stone_order="broad-first")
+    plan = plan_tower(stones, Tower(footprint_m=0.0), Refuse(), config, seed=0)
+    trials = plan.metrics["placements"][0]["trials"]
+    assert [t["stone"] for t in trials] == ["b1", "b3", "b2"]
+    assert plan.metrics["stop_reason"] == "no_feasible_pose"
+    random_order = plan_tower(
+        stones, Tower(footprint_m=0.0), Refuse(), replace(config, stone_order="random"), seed=0
+    )
+    assert len(random_order.metrics["placements"][0]["trials"]) == 3
+    assert (
+        config.to_json()["stone_order"] == "broad-first" and "stone_order" not in CONFIG.to_json()
+    )
+
+
+def test_with_the_verify_commit_a_stone_stays_only_if_the_plan_so_far_verifies(monkeypatch):
+    import drystack.verify as verify_module
+
+    stones = [box(f"b{i}") for i in range(3)]
+    tower = Tower(footprint_m=0.0, max_stones=2)
+    base = replace(CONFIG, max_trials=2)
+    plain = plan_tower(stones, tower, TowerFilter(), base, seed=1)
+    checked = plan_tower(stones, tower, TowerFilter(), replace(base, verify_commit_s=1.0), seed=1)
+    assert len(plain.steps) == 2
+    # boxes on boxes verify: the check keeps the same stones at the same poses
+    assert [(s.stone, s.pose) for s in checked.steps] == [(s.stone, s.pose) for s in plain.steps]
+    seen = []
+    real = verify_module.verify
+
+    def fails(plan, seconds, tolerance_m, physics):
+        seen.append((len(plan.steps), seconds))
+        report = real(plan, seconds, tolerance_m, physics)
+        return replace(report, tolerance_m=-1.0)  # nothing is within a negative tolerance
+
+    monkeypatch.setattr(verify_module, "verify", fails)
+    refused = plan_tower(stones, tower, TowerFilter(), replace(base, verify_commit_s=1.0), seed=1)
+    assert not refused.steps and refused.metrics["stop_reason"] == "unstable"
+    assert seen and all(n == 1 and s == 1.0 for n, s in seen)
+
+
+def test_the_broad_filter_method_is_the_paper_filter_with_its_planner_settings():
+    from drystack.bench.towers import Experiment
+    from drystack.towers import method_config
+
+    policy = tower_policy("broad-filter")
+    assert isinstance(policy, TowerFilter) and policy.name == "broad-filter"
+    assert policy.filters == ("area", "distance", "slope")
+    config = method_config("broad-filter", TowerConfig())
+    assert config.stone_order == "broad-first" and config.verify_commit_s == 5.0
+    assert method_config("random", TowerConfig()) == TowerConfig()
+    exp = Experiment((box("a"),), seed=1)
+    assert exp.job("broad-filter", 0).config == config
+    assert exp.job("proposed", 0).config == TowerConfig()
+    with pytest.raises(ValueError):
+        TowerConfig(stone_order="tallest-first")
