@@ -113,7 +113,7 @@ def main() -> None:
                         t0 = time.perf_counter()
                         run = feasible_poses(world, stone, region, config, rng)
                         stats[name]["seconds"] += time.perf_counter() - t0
-                        bad = sum(false_accept(world, stone, fp, config) for fp in run.poses)
+                        bad = int(sum(false_accept(world, stone, fp, config) for fp in run.poses))
                         stats[name]["tried"] += run.tried
                         stats[name]["accepted"] += len(run.poses)
                         stats[name]["false"] += bad
