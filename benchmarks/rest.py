@@ -68,7 +68,7 @@ def false_accept(world: World, stone, fp, config: FeasibleConfig) -> bool:
         body = world.body(stone)
         others = [b for b in world.placed() if b != body]
         before = {b: world.pose(b) for b in others}
-        world.step(int(round(AFTER_S * 240)))
+        world.step(int(round(AFTER_S / world.config.timestep_s)))
         now = world.pose(body)
         moved = (
             translation_distance(fp.pose, now) > DRIFT_M
@@ -104,7 +104,7 @@ def main() -> None:
                     world.body(s)
                 for st in plan.steps[:k]:
                     world.add_stone(plan.stones[st.stone], st.pose)
-                world.step(240)
+                world.step(int(round(1.0 / world.config.timestep_s)))
                 top = plan.steps[k - 1].pose.p[:2] if k else None
                 region = tower.region(top)
                 for j, stone in enumerate(probes[: args.probes]):

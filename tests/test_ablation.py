@@ -202,7 +202,8 @@ def test_broad_first_tries_the_stones_of_the_largest_footprint_first():
     random_order = plan_tower(
         stones, Tower(footprint_m=0.0), Refuse(), replace(config, stone_order="random"), seed=0
     )
-    assert len(random_order.metrics["placements"][0]["trials"]) == 3
+    drawn = [stones[i].id for i in np.random.default_rng(0).permutation(4)][:3]
+    assert [t["stone"] for t in random_order.metrics["placements"][0]["trials"]] == drawn
     assert (
         config.to_json()["stone_order"] == "broad-first" and "stone_order" not in CONFIG.to_json()
     )
@@ -229,7 +230,11 @@ def test_with_the_verify_commit_a_stone_stays_only_if_the_plan_so_far_verifies(m
 
     monkeypatch.setattr(verify_module, "verify", fails)
     refused = plan_tower(stones, tower, TowerFilter(), replace(base, verify_commit_s=1.0), seed=1)
-    assert not refused.steps and refused.metrics["stop_reason"] == "unstable"
+    assert not refused.steps and refused.metrics["stop_reason"] == "unverified"
+    assert (
+        refused.metrics["unverified_commits"] == len(seen)
+        and not refused.metrics["unstable_commits"]
+    )
     assert seen and all(n == 1 and s == 1.0 for n, s in seen)
 
 
@@ -248,3 +253,28 @@ def test_the_broad_filter_method_is_the_paper_filter_with_its_planner_settings()
     assert exp.job("proposed", 0).config == TowerConfig()
     with pytest.raises(ValueError):
         TowerConfig(stone_order="tallest-first")
+
+
+def test_a_stone_that_leaves_the_next_ones_nothing_is_tried_after_the_others(monkeypatch):
+    # the first stone tried offers the probes nothing, the second something: the second is
+    # placed; where no other stone has a pose, the first is placed after all
+    stones = [box(f"b{i}") for i in range(3)]
+    tower = Tower(footprint_m=0.0, max_stones=1)
+    config = replace(CONFIG, max_trials=2)
+    first = [stones[i].id for i in np.random.default_rng(5).permutation(3)][0]
+    real = TowerPlanner._future
+
+    def future(self, copy, stone, *args):
+        return 0 if stone.id == first else real(self, copy, stone, *args)
+
+    monkeypatch.setattr(TowerPlanner, "_future", future)
+    plan = plan_tower(stones, tower, LookaheadPolicy(), config, seed=5)
+    trials = plan.metrics["placements"][0]["trials"]
+    assert [t["stone"] for t in trials][0] == first and trials[0].get("deferred")
+    assert plan.steps[0].stone != first and plan.steps[0].trial == 2
+    # the tower falls with every pose of the second stone (-1): the first is placed after all
+    monkeypatch.setattr(
+        TowerPlanner, "_future", lambda self, copy, stone, *a: 0 if stone.id == first else -1
+    )
+    plan = plan_tower(stones, tower, LookaheadPolicy(), config, seed=5)
+    assert plan.steps[0].stone == first and plan.steps[0].trial == 1

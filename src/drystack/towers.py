@@ -54,9 +54,10 @@ if TYPE_CHECKING:
 
 Progress = Callable[[int, int, str], None]
 
-STOP_REASONS = ("no_feasible_pose", "unstable", "max_stones", "out_of_stones")
+STOP_REASONS = ("no_feasible_pose", "unstable", "unverified", "max_stones", "out_of_stones")
 """Why a tower's planning stopped: no trial stone of the last placement had a pose that
-continues the tower; every chosen pose failed the commit check; the tower reached its
+continues the tower; every chosen pose failed the commit check; every chosen pose passed it
+but the plan with it did not verify (``verify_commit_s``); the tower reached its
 ``max_stones``; no stone was left."""
 
 
@@ -325,6 +326,7 @@ class TowerPlanner:
             "feasible": sum(t["feasible"] for t in trials),
             "in_target": sum(t["in_target"] for t in trials),
             "unstable_commits": sum(t["unstable"] for t in trials),
+            "unverified_commits": sum(t.get("unverified", 0) for t in trials),
             "local_search_drops": sum(s["evaluations"] for s in searches),
             "local_search_improved": sum(s["improved"] for s in searches),
             "max_settling_m": max(drift, default=0.0),
@@ -358,11 +360,7 @@ class TowerPlanner:
         if not self.placed:
             return None
         p = self.placed[-1]
-        now = self.world.pose(p.body)
-        hull = now.apply(np.vstack(self.world.stone_of(p.body).parts))
-        return replace(
-            p, com=tuple(now.position), x_range=(float(hull[:, 0].min()), float(hull[:, 0].max()))
-        )
+        return placed_stone(self.world, p.body, p.course)
 
     def _candidate(self, stone: Stone, fp: FeasiblePose, top: PlacedStone | None):
         world = self.world
@@ -394,7 +392,7 @@ class TowerPlanner:
         probe_config = replace(
             self.config.feasible, orientations_per_position=cfg.orientations_per_position
         )
-        snapshot = world.refresh()
+        snapshot = world.snapshot()  # the copies start alike; this world is not touched
         stones = {s.id: s for s in self.stones}
         out = list(candidates)
         for i in look:
@@ -426,16 +424,7 @@ class TowerPlanner:
         copy.step(int(round(config.commit_seconds / config.physics.timestep_s)))
         if not copy.held_still(poses, config.commit_tolerance_m):
             return -1
-        now = copy.pose(body)
-        hull = now.apply(np.vstack(stone.parts))
-        top = PlacedStone(
-            body,
-            stone.id,
-            level,
-            "tower",
-            tuple(now.position),
-            (float(hull[:, 0].min()), float(hull[:, 0].max())),
-        )
+        top = placed_stone(copy, body, level)
         region = self.tower.region(top.com[:2])
         found = 0
         for k, probe in enumerate(probes):
@@ -456,7 +445,7 @@ class TowerPlanner:
         record = {"level": level, "placed": None, "trials": []}
         self.records.append(record)
         lookahead = isinstance(self.policy, LookaheadPolicy)
-        fallback = None
+        deferred = []
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
         if config.stone_order == "broad-first":
             order.sort(key=lambda s: -s.extents_m[0] * s.extents_m[1])
@@ -490,37 +479,43 @@ class TowerPlanner:
                 # beyond the paper: no next stone found a pose on it; try another stone first
                 # and come back to this one if none does better
                 trace["deferred"] = True
-                fallback = fallback or attempt
+                deferred.append(attempt)
                 continue
             if self._commit_choice(level, top, context, *attempt):
                 return None
-        if fallback is not None and self._commit_choice(level, top, context, *fallback):
-            return None
-        return "unstable" if any(t["unstable"] for t in record["trials"]) else "no_feasible_pose"
+        for attempt in deferred:
+            if self._commit_choice(level, top, context, *attempt):
+                return None
+        failures = {k for t in record["trials"] for k in ("unstable", "unverified") if t.get(k)}
+        if "unstable" in failures:
+            return "unstable"
+        return "unverified" if failures else "no_feasible_pose"
 
-    def _commit(self, stone: Stone, chosen: Candidate, step: Step) -> bool:
+    def _commit(self, stone: Stone, chosen: Candidate, step: Step) -> str | None:
         """The commit check (:func:`commit`), and with ``verify_commit_s`` > 0 also: the plan
         with ``step`` added stands that long when rebuilt from its poses alone, as
-        :func:`~drystack.verify.verify` rebuilds it; else the structure is put back."""
+        :func:`~drystack.verify.verify` rebuilds it; else the structure is put back. None when
+        the stone is kept, else why not: ``unstable`` (the commit check) or ``unverified``."""
         world, config = self.world, self.config
+        bodies = [p.body for p in self.placed]
         if config.verify_commit_s <= 0:
-            return commit(world, stone, chosen.pose, [p.body for p in self.placed], config)
+            return None if commit(world, stone, chosen.pose, bodies, config) else "unstable"
         from drystack.verify import verify
 
         before = world.save_state()
         try:
-            if not commit(world, stone, chosen.pose, [p.body for p in self.placed], config):
-                return False
+            if not commit(world, stone, chosen.pose, bodies, config):
+                return "unstable"
             plan = Plan(
                 self.tower.to_json(), {s.id: s for s in self.stones}, [*self.steps, step], 0
             )
             if verify(
                 plan, config.verify_commit_s, config.verify_tolerance_m, config.physics
             ).passed:
-                return True
+                return None
             world.restore_state(before)
             world.set_static(world.body(stone), True)
-            return False
+            return "unverified"
         finally:
             world.remove_state(before)
 
@@ -556,29 +551,28 @@ class TowerPlanner:
                 trial=trial,
                 candidates=run.tried,
             )
-            if self._commit(stone, chosen, step):
-                body = world.body(stone)
-                pose = world.pose(body)
-                hull = pose.apply(np.vstack(stone.parts))
-                self.placed.append(
-                    PlacedStone(
-                        body,
-                        stone.id,
-                        level,
-                        "tower",
-                        tuple(pose.position),
-                        (float(hull[:, 0].min()), float(hull[:, 0].max())),
-                    )
-                )
+            failed = self._commit(stone, chosen, step)
+            if failed is None:
+                self.placed.append(placed_stone(world, world.body(stone), level))
                 self.remaining.remove(stone)
                 self.steps.append(step)
                 self.records[-1]["placed"] = stone.id
                 return True
-            # It passed the feasible test but the tower did not stand: choose again.
-            trace["unstable"] += 1
+            # It passed the feasible test but the tower did not stand (or was not verified):
+            # choose again.
+            trace[failed] = trace.get(failed, 0) + 1
             pool.pop(decision.index)
             decision = self.policy.choose(pool, context, self.rng)
         return False
+
+
+def placed_stone(world: World, body: int, level: int) -> PlacedStone:
+    """The tower's record of the stone ``body`` where it is now, at ``level``."""
+    stone = world.stone_of(body)
+    pose = world.pose(body)
+    hull = pose.apply(np.vstack(stone.parts))
+    x_range = (float(hull[:, 0].min()), float(hull[:, 0].max()))
+    return PlacedStone(body, stone.id, level, "tower", tuple(pose.position), x_range)
 
 
 def plan_tower(

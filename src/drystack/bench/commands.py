@@ -185,7 +185,7 @@ def cmd_bench_towers(args) -> int:
         tune_weighted,
         write_reports,
     )
-    from drystack.cli import console, err_console, load_stones, progress_bar
+    from drystack.cli import console, load_stones, progress_bar
     from drystack.fileio import atomic_write_json
 
     executor = Executor(args.executor, args.workers, args.address)
@@ -222,32 +222,14 @@ def cmd_bench_towers(args) -> int:
 
     experiment = replace(experiment, weights=weights)
     t0 = time.perf_counter()
-    with progress_bar("towers", len(methods) * args.towers) as update:
-
-        def progress(done, total, row):
-            update(done, total)
-            if row is not None and not err_console.is_terminal:
-                err_console.print(
-                    f"[{done}/{total}] {row['method']} tower {row['tower']}: {row['stones']} stones "
-                    f"({row['stop_reason']}, {row['seconds']:.0f} s)",
-                    highlight=False,
-                    markup=False,
-                    soft_wrap=True,
-                )
-
-        from drystack.bench.towers import run_experiment
-
-        try:
-            rows = run_experiment(experiment, methods, args.towers, out, executor, progress)
-        except KeyboardInterrupt:
-            from drystack.bench.towers import read_rows
-
-            rows = read_rows(out / "towers.csv")
-            write_reports(rows, out, _note(args, rows))
-            err_console.print(
-                f"interrupted: {len(rows)} towers kept in {out / 'towers.csv'}; run the same command to resume"
-            )
-            raise
+    rows = _run_towers(
+        experiment,
+        methods,
+        args.towers,
+        out,
+        executor,
+        lambda r: write_reports(r, out, _note(args, r)),
+    )
     seconds = time.perf_counter() - t0
     table_path, fig_path = write_reports(rows, out, _note(args, rows))
     table = Table(title=f"Table 1: average stones per tower ({args.towers} towers per method)")
@@ -271,6 +253,7 @@ def cmd_bench_towers(args) -> int:
 
 def cmd_bench_ablation(args) -> int:
     """``drystack bench ablation``: the variants of the paper's tower filter on the same towers."""
+    import math
     import time
 
     from rich.table import Table
@@ -278,14 +261,18 @@ def cmd_bench_ablation(args) -> int:
     from drystack.bench.ablation import AblationExperiment, paired_difference, variants
     from drystack.bench.ablation import write_ablation_reports as write_reports
     from drystack.bench.executor import Executor
-    from drystack.bench.towers import read_rows, run_experiment, summarise
-    from drystack.cli import console, err_console, load_stones, progress_bar
+    from drystack.bench.towers import summarise
+    from drystack.cli import console, load_stones
     from drystack.errors import DrystackError
 
     executor = Executor(args.executor, args.workers, args.address)
     tower, config = _tower_setup(args)
     table = variants(config)
-    names = list(table) if args.variants == "all" else [v.strip() for v in args.variants.split(",")]
+    names = (
+        list(table)
+        if args.variants == "all"
+        else [v.strip() for v in args.variants.split(",") if v.strip()]
+    )
     bad = [n for n in names if n not in table]
     if bad or not names:
         raise DrystackError(
@@ -319,7 +306,46 @@ def cmd_bench_ablation(args) -> int:
         )
 
     t0 = time.perf_counter()
-    with progress_bar("towers", len(names) * args.towers) as update:
+    rows = _run_towers(
+        experiment,
+        names,
+        args.towers,
+        out,
+        executor,
+        lambda r: write_reports(r, table, out, note(r)),
+    )
+    md, png = write_reports(rows, table, out, note(rows))
+    shown = Table(title=f"Ablation of the tower filter ({args.towers} towers per variant)")
+    for col in ("variant", "towers", "mean stones", "95 % CI", "minus paper (paired)"):
+        shown.add_column(col, justify="left" if col == "variant" else "right")
+    by = {s.method: s for s in summarise(rows)}
+    for s in (by[n] for n in table if n in by):
+        _, d, h = paired_difference(rows, s.method, "paper")
+        shown.add_row(
+            s.method,
+            str(s.towers),
+            f"{s.mean:.2f}",
+            f"{s.low:.2f} - {s.high:.2f}",
+            ""
+            if s.method == "paper" or math.isnan(d)
+            else f"{d:+.2f}"
+            if math.isnan(h)
+            else f"{d:+.2f} ({d - h:+.2f} to {d + h:+.2f})",
+        )
+    console.print(shown)
+    console.print(f"{time.perf_counter() - t0:.0f} s for the towers run now")
+    for p in (out / "towers.csv", md, png):
+        console.print(f"wrote {p}")
+    return 0
+
+
+def _run_towers(experiment, methods, towers: int, out: Path, executor, write_reports) -> list:
+    """Run (or resume) an experiment's towers with a progress bar (a line per tower when the
+    output is not a terminal); interrupted, the reports are written from the towers kept."""
+    from drystack.bench.towers import read_rows, run_experiment
+    from drystack.cli import err_console, progress_bar
+
+    with progress_bar("towers", len(methods) * towers) as update:
 
         def progress(done, total, row):
             update(done, total)
@@ -333,33 +359,14 @@ def cmd_bench_ablation(args) -> int:
                 )
 
         try:
-            rows = run_experiment(experiment, names, args.towers, out, executor, progress)
+            return run_experiment(experiment, methods, towers, out, executor, progress)
         except KeyboardInterrupt:
             rows = read_rows(out / "towers.csv")
-            write_reports(rows, table, out, note(rows))
+            write_reports(rows)
             err_console.print(
                 f"interrupted: {len(rows)} towers kept in {out / 'towers.csv'}; run the same command to resume"
             )
             raise
-    md, png = write_reports(rows, table, out, note(rows))
-    shown = Table(title=f"Ablation of the tower filter ({args.towers} towers per variant)")
-    for col in ("variant", "towers", "mean stones", "95 % CI", "minus paper (paired)"):
-        shown.add_column(col, justify="left" if col == "variant" else "right")
-    by = {s.method: s for s in summarise(rows)}
-    for s in (by[n] for n in table if n in by):
-        _, d, h = paired_difference(rows, s.method, "paper")
-        shown.add_row(
-            s.method,
-            str(s.towers),
-            f"{s.mean:.2f}",
-            f"{s.low:.2f} - {s.high:.2f}",
-            "" if s.method == "paper" else f"{d:+.2f} ({d - h:+.2f} to {d + h:+.2f})",
-        )
-    console.print(shown)
-    console.print(f"{time.perf_counter() - t0:.0f} s for the towers run now")
-    for p in (out / "towers.csv", md, png):
-        console.print(f"wrote {p}")
-    return 0
 
 
 def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
@@ -376,16 +383,19 @@ def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
         )
 
 
-def _command(args) -> str:
-    """The ``drystack bench towers`` command line of these arguments, every option spelt out."""
+def _command(args, head: str = "drystack bench towers", selection: str | None = None) -> str:
+    """The command line (``head``: ``drystack bench towers`` or ``... ablation``, which has
+    ``selection`` instead of ``--methods`` and no tuning) of these arguments, every option
+    spelt out."""
     source = (
         f"--stones {args.stones}" if args.stones else f"--generate {args.generate or 'shale:23'}"
     )
     if args.stones and args.scale:
         source += f" --scale {args.scale:g}"
+    tuning = selection is None
     parts = [
-        "drystack bench towers",
-        f"--methods {args.methods}",
+        head,
+        f"--methods {args.methods}" if tuning else selection,
         f"--towers {args.towers}",
         source,
         f"--seed {args.seed}",
@@ -398,15 +408,18 @@ def _command(args) -> str:
         f"--fresh-stand {args.fresh_stand:g}",
         f"--stone-order {args.stone_order}",
         f"--verify-commit {args.verify_commit:g}",
-        f"--tune-towers {args.tune_towers}",
-        f"--tune-calls {args.tune_calls}",
+        *(
+            [f"--tune-towers {args.tune_towers}", f"--tune-calls {args.tune_calls}"]
+            if tuning
+            else []
+        ),
         f"--workers {args.workers}",
     ]
     if args.executor != "local":
         parts.append(f"--executor {args.executor}")
     if args.address:
         parts.append(f"--address {args.address}")
-    if args.weights:
+    if args.weights and tuning:
         parts.append(f"--weights {args.weights}")
     parts.append(f"--out {args.out}")
     return " ".join(parts)
