@@ -311,7 +311,8 @@ def table1_markdown(rows: list[dict], note: str = "") -> str:
         for a, b in pairs:
             d, ci, p = welch(by[a], by[b])
             lines.append(
-                f"| {LABELS[a]} - {LABELS[b]} | {d:+.2f} | {d - ci:+.2f} to {d + ci:+.2f} | {p:.3f} |"
+                f"| {LABELS[a]} - {LABELS[b]} | {d:+.2f} | {d - ci:+.2f} to {d + ci:+.2f} | "
+                f"{'< 0.001' if p < 0.001 else f'{p:.3f}'} |"
             )
     if note:
         lines += ["", note.strip()]
