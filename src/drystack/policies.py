@@ -84,6 +84,12 @@ def at_least_mean(values: np.ndarray, over: np.ndarray | None = None) -> np.ndar
     return values >= ref - 1e-12 * max(1.0, abs(ref))
 
 
+WALL_FILTERS = ("inward", "thrust", "area", "height", "interlock")
+"""The paper's wall filters, Filters 1-5 of Section 3.2.2 in its order: an inward-sloping top,
+|n . v| >= the mean, support area >= the mean over all stable poses, a non-corner stone lower than
+the course's corners, interlocking >= the mean."""
+
+
 class WallFilter(Policy):
     """The paper's hierarchical filter for walls (Filters 1-5 of Section 3.2.2).
 
@@ -92,12 +98,21 @@ class WallFilter(Policy):
     says how many of the last filters were dropped. The paper's means leave one or two poses
     in X_F5 on upper courses, or none; a relaxed choice is still a feasible, inward-sloping pose,
     and the planner's commit checks decide whether the structure can keep it.
+
+    ``filters`` (for the ablation): which of :data:`WALL_FILTERS` apply, in what order; each
+    that compares with a mean takes it over the set the filter before it left, except the area
+    filter, whose mean is over all stable poses as in the paper. ``X_Fk`` is the set after the
+    k-th filter applied (the paper's numbering in its order).
     """
 
     name = "hierarchical"
 
-    def __init__(self, relax: bool = False):
+    def __init__(self, relax: bool = False, filters: tuple[str, ...] = WALL_FILTERS):
+        unknown = set(filters) - set(WALL_FILTERS)
+        if unknown:
+            raise ValueError(f"unknown wall filters: {', '.join(sorted(unknown))}")
         self.relax = relax
+        self.filters = tuple(filters)
         if relax:
             self.name = "relaxed"
 
@@ -109,43 +124,16 @@ class WallFilter(Policy):
         levels = []
         f = [c.features for c in candidates]
         all_area = np.array([x.support_area_m2 for x in f])
-        # Filter 1: inward-sloping top surface (and, beyond the paper, a bed for the next course).
-        keep = [candidates[i].inward for i in idx]
-        if context.min_bed_m2 is not None:
-            beds = [f[i].bed_area_m2 for i in idx]
-            if any(b is None for b in beds):
-                raise ValueError("min_bed_m2 needs the candidates' beds (pose_features(bed=True))")
-            keep = [k and b >= context.min_bed_m2 for k, b in zip(keep, beds)]
-        idx = idx[keep]
-        sizes["X_F1"] = len(idx)
-        levels.append(idx)
-        # Filter 2: |n . v| at least the mean over X_F1.
-        if len(idx):
-            align = np.array([f[i].thrust_alignment for i in idx])
-            idx = idx[at_least_mean(align)]
-        sizes["X_F2"] = len(idx)
-        levels.append(idx)
-        # Filter 3: support area at least the mean over all stable poses.
-        if len(idx):
-            idx = idx[at_least_mean(all_area[idx], all_area)]
-        sizes["X_F3"] = len(idx)
-        levels.append(idx)
-        # Filter 4: a non-corner stone lower than the course's corner stones on average.
-        if len(idx) and context.role != "corner" and context.corner_heights_m:
-            limit = float(np.mean(context.corner_heights_m))
-            idx = idx[[f[i].com[2] < limit for i in idx]]
-        sizes["X_F4"] = len(idx)
-        levels.append(idx)
-        # Filter 5: interlocking at least the mean over X_F4.
-        if len(idx):
-            inter = np.array([f[i].interlocking for i in idx], dtype=float)
-            idx = idx[at_least_mean(inter)]
-        sizes["X_F5"] = len(idx)
+        for k, name in enumerate(self.filters, start=1):
+            if len(idx):
+                idx = idx[self._keep(name, idx, candidates, f, all_area, context)]
+            sizes[f"X_F{k}"] = len(idx)
+            levels.append(idx)
         if len(idx) == 0 and self.relax:
-            dropped = next((k for k, s in enumerate(reversed(levels), 1) if len(s)), None)
+            dropped = next((k for k, s in enumerate(reversed(levels[:-1]), 2) if len(s)), None)
             if dropped is not None:
                 idx = levels[-dropped]
-                sizes["relaxed"] = dropped
+                sizes["relaxed"] = dropped - 1
         if len(idx) == 0:
             return Decision(None, sizes)
         if context.course_line_m is not None:
@@ -157,6 +145,34 @@ class WallFilter(Policy):
                 miss += np.array([_widest_joint(candidates[i].x_range_m, gap) for i in idx])
             return Decision(int(idx[np.argmin(miss)]), sizes)
         return Decision(int(idx[rng.integers(len(idx))]), sizes)
+
+    @staticmethod
+    def _keep(name, idx, candidates, f, all_area, context) -> np.ndarray:
+        """The mask over ``idx`` that the filter ``name`` keeps."""
+        if name == "inward":
+            # Filter 1: inward-sloping top surface (and, beyond the paper, a bed for the next
+            # course).
+            keep = np.array([candidates[i].inward for i in idx], dtype=bool)
+            if context.min_bed_m2 is not None:
+                beds = [f[i].bed_area_m2 for i in idx]
+                if any(b is None for b in beds):
+                    raise ValueError(
+                        "min_bed_m2 needs the candidates' beds (pose_features(bed=True))"
+                    )
+                keep &= np.array([b >= context.min_bed_m2 for b in beds], dtype=bool)
+            return keep
+        if name == "thrust":  # Filter 2: |n . v| at least the mean over the set before it
+            return at_least_mean(np.array([f[i].thrust_alignment for i in idx]))
+        if name == "area":  # Filter 3: support area at least the mean over all stable poses
+            return at_least_mean(all_area[idx], all_area)
+        if name == "height":
+            # Filter 4: a non-corner stone lower than the course's corner stones on average
+            if context.role == "corner" or not context.corner_heights_m:
+                return np.ones(len(idx), dtype=bool)
+            limit = float(np.mean(context.corner_heights_m))
+            return np.array([f[i].com[2] < limit for i in idx], dtype=bool)
+        # Filter 5: interlocking at least the mean over the set before it
+        return at_least_mean(np.array([f[i].interlocking for i in idx], dtype=float))
 
 
 def _widest_joint(x_range: tuple[float, float], gap: tuple[float, float]) -> float:

@@ -339,6 +339,144 @@ def cmd_bench_ablation(args) -> int:
     return 0
 
 
+def cmd_bench_wall_ablation(args) -> int:
+    """``drystack bench wall-ablation``: the variants of the paper's wall filter on the same
+    walls, each verified and shaken."""
+    import math
+    import time
+    from dataclasses import replace
+
+    from rich.table import Table
+
+    from drystack.bench.executor import Executor
+    from drystack.bench.wall_ablation import (
+        WallAblation,
+        paired_wall_difference,
+        read_wall_rows,
+        run_wall_ablation,
+        summarise_walls,
+        write_wall_ablation_reports,
+    )
+    from drystack.cli import console, err_console, load_stones, progress_bar
+    from drystack.errors import DrystackError
+    from drystack.planner import PlannerConfig
+    from drystack.support import SupportConfig
+    from drystack.targets import Wall
+
+    executor = Executor(args.executor, args.workers, args.address)
+    try:
+        wall = Wall(length_m=args.length, thickness_m=args.thickness, courses=args.courses)
+    except ValueError as e:
+        raise DrystackError(str(e)) from None
+    base = PlannerConfig()
+    config = replace(
+        base,
+        support=SupportConfig(method=args.support or base.support.method),
+        max_trials=args.max_trials or base.max_trials,
+    )
+    if not args.stones and not args.generate:
+        args.generate = "shale:24"  # the demo's stone set
+    experiment = WallAblation(
+        tuple(load_stones(args)),
+        args.seed,
+        wall,
+        config,
+        shake_amplitude_m=args.shake_mm / 1000,
+        shake_frequency_hz=args.shake_hz,
+    )
+    table = experiment.variants()
+    names = (
+        list(table)
+        if args.variants == "all"
+        else [v.strip() for v in args.variants.split(",") if v.strip()]
+    )
+    bad = [n for n in names if n not in table]
+    if bad or not names:
+        raise DrystackError(
+            f"unknown variant '{bad[0] if bad else args.variants}' (choose from all, {', '.join(table)})"
+        )
+    names = list(dict.fromkeys(names))
+    out = Path(args.out)
+    source = f"--stones {args.stones}" if args.stones else f"--generate {args.generate}"
+    command = (
+        f"drystack bench wall-ablation --variants {args.variants} --walls {args.walls} {source} "
+        f"--seed {args.seed} --length {args.length:g} --thickness {args.thickness:g} "
+        f"--courses {args.courses} --support {config.support.method} --max-trials "
+        f"{config.max_trials} --shake-mm {args.shake_mm:g} --shake-hz {args.shake_hz:g} "
+        f"--workers {args.workers} --out {args.out}"
+    )
+
+    def note(rows):
+        return (
+            f"{len(rows)} walls; wall i of every variant has the same seed. Complete: every course "
+            "with at least 3 stones. Verified: every stone within 10 mm after 5 s, rebuilt from "
+            f"the plan. Shake: {args.shake_mm:g} mm at {args.shake_hz:g} Hz across the wall for "
+            f"5 s. Command: `{command}`."
+        )
+
+    def write(rows):
+        return write_wall_ablation_reports(rows, table, out, note(rows))
+
+    t0 = time.perf_counter()
+    with progress_bar("walls", len(names) * args.walls) as update:
+
+        def progress(done, total, row):
+            update(done, total)
+            if row is not None:
+                write(read_wall_rows(out / "walls.csv"))
+                if not err_console.is_terminal:
+                    err_console.print(
+                        f"[{done}/{total}] {row['variant']} wall {row['wall']}: {row['per_course']} "
+                        f"(verify {'pass' if row['verified'] else 'FAIL'}, shake "
+                        f"{'survived' if row['shake_survived'] else 'failed'}, {row['seconds']:.0f} s)",
+                        highlight=False,
+                        markup=False,
+                        soft_wrap=True,
+                    )
+
+        try:
+            rows = run_wall_ablation(experiment, names, args.walls, out, executor, progress)
+        except KeyboardInterrupt:
+            kept = read_wall_rows(out / "walls.csv")
+            write(kept)
+            err_console.print(
+                f"interrupted: {len(kept)} walls kept in {out / 'walls.csv'}; run the same command to resume"
+            )
+            raise
+    md, png = write(rows)
+    shown = Table(title=f"Ablation of the wall filter ({args.walls} walls per variant)")
+    for col in (
+        "variant",
+        "walls",
+        "mean stones",
+        "minus paper (paired)",
+        "complete",
+        "verified",
+        "shake",
+    ):
+        shown.add_column(col, justify="left" if col == "variant" else "right")
+    for s in summarise_walls(rows, list(table)):
+        _, d, h = paired_wall_difference(rows, s.variant, "paper")
+        shown.add_row(
+            s.variant,
+            str(s.walls),
+            f"{s.mean_stones:.2f}",
+            ""
+            if s.variant == "paper" or math.isnan(d)
+            else f"{d:+.2f}"
+            if math.isnan(h)
+            else f"{d:+.2f} ({d - h:+.2f} to {d + h:+.2f})",
+            f"{s.complete}/{s.walls}",
+            f"{s.verified}/{s.walls}",
+            f"{s.shake_survived}/{s.walls}",
+        )
+    console.print(shown)
+    console.print(f"{time.perf_counter() - t0:.0f} s for the walls run now")
+    for p in (out / "walls.csv", md, png):
+        console.print(f"wrote {p}")
+    return 0
+
+
 def _run_towers(experiment, methods, towers: int, out: Path, executor, write_reports) -> list:
     """Run (or resume) an experiment's towers with a progress bar (a line per tower when the
     output is not a terminal); interrupted, the reports are written from the towers kept."""
@@ -584,3 +722,47 @@ def register(subparsers, bench_subparsers) -> None:
     ab.add_argument("--address", metavar="ADDR", help="a running Ray cluster")
     ab.add_argument("--out", required=True, metavar="DIR")
     ab.set_defaults(func=cmd_bench_ablation)
+
+    from drystack.planner import PlannerConfig
+    from drystack.support import SUPPORT_METHODS
+    from drystack.targets import Wall
+
+    planner, w = PlannerConfig(), Wall()
+    wa = bench_subparsers.add_parser(
+        "wall-ablation",
+        help="the paper's wall filter with each filter removed, reordered, other support",
+        description=(
+            "Plan WALLS walls per variant of the paper's wall filter (each of Filters 1-5 "
+            "removed, the five reversed, no filter, the other support polygon), wall i of every "
+            "variant from the same seed; verify and shake each, and write walls.csv, "
+            "wall-ablation.md and wall-ablation.png to --out. An interrupted run resumes: run "
+            "the same command again. Default stones: --generate shale:24 (the demo's)."
+        ),
+    )
+    add_stone_source(wa)
+    wa.add_argument("--variants", default="all", help="all, or a comma-separated list")
+    wa.add_argument("--walls", type=positive_int, default=6, help="walls per variant")
+    wa.add_argument("--seed", type=int, default=0)
+    wa.add_argument("--length", type=positive_float, default=w.length_m, help="wall length, m")
+    wa.add_argument("--thickness", type=positive_float, default=w.thickness_m, help="m")
+    wa.add_argument("--courses", type=positive_int, default=w.courses)
+    wa.add_argument(
+        "--support",
+        choices=SUPPORT_METHODS,
+        default=None,
+        help=f"the planner's support polygon (default {planner.support.method}; the variant "
+        "support-... uses the other)",
+    )
+    wa.add_argument(
+        "--max-trials",
+        type=positive_int,
+        default=None,
+        help=f"stones tried per placement (default {planner.max_trials})",
+    )
+    wa.add_argument("--shake-mm", type=positive_float, default=2.0, help="shake amplitude, mm")
+    wa.add_argument("--shake-hz", type=positive_float, default=2.0, help="shake frequency, Hz")
+    wa.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
+    wa.add_argument("--executor", choices=("local", "ray"), default="local")
+    wa.add_argument("--address", metavar="ADDR", help="a running Ray cluster")
+    wa.add_argument("--out", required=True, metavar="DIR")
+    wa.set_defaults(func=cmd_bench_wall_ablation)

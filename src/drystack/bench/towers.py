@@ -429,7 +429,7 @@ def check_run_folder(out: Path, experiment: Experiment) -> None:
         if old != settings:
             diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             raise DrystackError(
-                f"{out} holds towers of an experiment with other settings ({', '.join(diff)} differ); "
+                f"{out} holds the results of a run with other settings ({', '.join(diff)} differ); "
                 "use another --out folder, or delete towers.csv and run.json there"
             )
         return

@@ -1,0 +1,130 @@
+"""The tower methods compared across stone sets: for each run folder of ``drystack bench towers``
+(its ``towers.csv`` and ``run.json``), each method's mean stones per tower with its 95 % CI,
+and the best method's ratio to each baseline with the Welch 95 % CI of the difference; then
+all folders of one stone kind pooled. It plans nothing: it reads what the runs wrote.
+Writes results/tower-sets.json and results/tower-sets.md.
+
+    python benchmarks/tower_sets.py [--best broad-filter] [--baselines random,weighted] DIR...
+
+Issue 8 asks the best method to reach 1.5x random and 1.2x weighted with 95 % CIs that do not
+overlap; the table says, set by set and pooled, whether they do.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from common import print_table, write_result
+
+from drystack.bench.towers import read_rows, summarise, welch
+
+
+def stone_kind(run: dict) -> str:
+    """The generated kind of a run's stones (their ids are ``KIND-NNN``), else ``scanned``."""
+    kinds = {s.rsplit("-", 1)[0] for s in run.get("stones", []) if "-" in s}
+    return kinds.pop() if len(kinds) == 1 else "scanned"
+
+
+def compare(label: str, rows: list[dict], best: str, baselines: list[str]) -> list[dict]:
+    """One line per baseline: both means with their CIs, the ratio of means, the difference
+    with its Welch CI, and whether the two CIs overlap."""
+    by = {s.method: s for s in summarise(rows)}
+    if best not in by:
+        return []
+    b = by[best]
+    out = []
+    for name in baselines:
+        if name not in by:
+            continue
+        a = by[name]
+        d, half, p = welch(b, a)
+        out.append(
+            {
+                "set": label,
+                "best": best,
+                "baseline": name,
+                "towers": [b.towers, a.towers],
+                "best_mean": b.mean,
+                "best_ci": [b.low, b.high],
+                "baseline_mean": a.mean,
+                "baseline_ci": [a.low, a.high],
+                "ratio": b.mean / a.mean if a.mean > 0 else float("inf"),
+                "difference": d,
+                "difference_ci": [d - half, d + half],
+                "p": p,
+                "cis_overlap": not (b.low > a.high or a.low > b.high),
+            }
+        )
+    return out
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
+    ap.add_argument("dirs", nargs="+", type=Path, help="run folders of drystack bench towers")
+    ap.add_argument("--best", default="broad-filter")
+    ap.add_argument("--baselines", default="random,weighted")
+    args = ap.parse_args(argv)
+    baselines = [b for b in args.baselines.split(",") if b]
+
+    pooled: dict[str, list[dict]] = {}
+    lines: list[dict] = []
+    for d in args.dirs:
+        csv, run_json = d / "towers.csv", d / "run.json"
+        if not csv.exists() or not run_json.exists():
+            print(
+                f"error: {d} is not a run folder of drystack bench towers (no towers.csv or run.json)"
+            )
+            return 2
+        run = json.loads(run_json.read_text())
+        kind = stone_kind(run)
+        rows = read_rows(csv)
+        label = f"{kind}, seed {run['seed']}"
+        lines += compare(label, rows, args.best, baselines)
+        pooled.setdefault(kind, []).append(rows)
+    for kind, runs in pooled.items():
+        if len(runs) > 1:  # every tower of every set, each set a new draw of stones
+            lines += compare(f"{kind}, all seeds", sum(runs, []), args.best, baselines)
+
+    def ci(lo_hi):
+        return f"{lo_hi[0]:.2f} - {lo_hi[1]:.2f}"
+
+    def p(v):
+        return "< 0.001" if v < 0.001 else f"{v:.3f}"
+
+    table = print_table(
+        f"{args.best} against the baselines, by stone set (95 % CIs; difference: Welch)",
+        [
+            "stone set",
+            "baseline",
+            "towers",
+            f"{args.best}",
+            "baseline mean",
+            "ratio",
+            "difference",
+            "p",
+            "CIs apart",
+        ],
+        [
+            [
+                x["set"],
+                x["baseline"],
+                f"{x['towers'][0]} / {x['towers'][1]}",
+                f"{x['best_mean']:.2f} ({ci(x['best_ci'])})",
+                f"{x['baseline_mean']:.2f} ({ci(x['baseline_ci'])})",
+                f"{x['ratio']:.2f}x",
+                f"{x['difference']:+.2f} ({x['difference_ci'][0]:+.2f} to {x['difference_ci'][1]:+.2f})",
+                p(x["p"]),
+                "no" if x["cis_overlap"] else "yes",
+            ]
+            for x in lines
+        ],
+    )
+    write_result("tower-sets", {"folders": [str(d) for d in args.dirs], "rows": lines}, table)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
