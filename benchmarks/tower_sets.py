@@ -101,7 +101,7 @@ def main(argv: list[str] | None = None) -> int:
             "baseline",
             "towers",
             f"{args.best}",
-            "baseline mean",
+            "baseline's mean",
             "ratio",
             "difference",
             "p",
