@@ -6,6 +6,9 @@ Writes results/tower-sets.json and results/tower-sets.md.
 
     python benchmarks/tower_sets.py [--best broad-filter] [--baselines random,weighted] DIR...
 
+The pooled line treats the towers of all sets as one sample: its CI leaves out how much the
+stone set itself matters (compare the sets' own lines for that).
+
 Issue 8 asks the best method to reach 1.5x random and 1.2x weighted with 95 % CIs that do not
 overlap; the table says, set by set and pooled, whether they do.
 """
@@ -20,6 +23,7 @@ from pathlib import Path
 from common import print_table, write_result
 
 from drystack.bench.towers import read_rows, summarise, welch
+from drystack.errors import DrystackError
 
 
 def stone_kind(run: dict) -> str:
@@ -51,7 +55,7 @@ def compare(label: str, rows: list[dict], best: str, baselines: list[str]) -> li
                 "best_ci": [b.low, b.high],
                 "baseline_mean": a.mean,
                 "baseline_ci": [a.low, a.high],
-                "ratio": b.mean / a.mean if a.mean > 0 else float("inf"),
+                "ratio": b.mean / a.mean if a.mean > 0 else None,
                 "difference": d,
                 "difference_ci": [d - half, d + half],
                 "p": p,
@@ -70,23 +74,30 @@ def main(argv: list[str] | None = None) -> int:
     baselines = [b for b in args.baselines.split(",") if b]
 
     pooled: dict[str, list[dict]] = {}
+    seen: set = set()
     lines: list[dict] = []
     for d in args.dirs:
         csv, run_json = d / "towers.csv", d / "run.json"
         if not csv.exists() or not run_json.exists():
-            print(
-                f"error: {d} is not a run folder of drystack bench towers (no towers.csv or run.json)"
-            )
-            return 2
-        run = json.loads(run_json.read_text())
-        kind = stone_kind(run)
-        rows = read_rows(csv)
-        label = f"{kind}, seed {run['seed']}"
+            sys.exit(f"error: {d} is not a run folder of drystack bench towers (no towers.csv)")
+        try:
+            run = json.loads(run_json.read_text())
+            rows = read_rows(csv)
+            kind = stone_kind(run)
+            label = f"{kind}, seed {run['seed']}"
+        except (json.JSONDecodeError, KeyError, DrystackError) as e:
+            sys.exit(f"error: {d}: {e}")
+        if run.get("ablation"):
+            sys.exit(f"error: {d} is an ablation's folder: its methods are variants")
+        if run.get("stone_set_sha256") in seen:
+            sys.exit(f"error: {d} holds the same stone set as another folder given")
+        seen.add(run.get("stone_set_sha256"))
         lines += compare(label, rows, args.best, baselines)
         pooled.setdefault(kind, []).append(rows)
     for kind, runs in pooled.items():
         if len(runs) > 1:  # every tower of every set, each set a new draw of stones
-            lines += compare(f"{kind}, all seeds", sum(runs, []), args.best, baselines)
+            # one sample of all their towers: the between-set spread is not in its CI
+            lines += compare(f"{kind}, sets pooled", sum(runs, []), args.best, baselines)
 
     def ci(lo_hi):
         return f"{lo_hi[0]:.2f} - {lo_hi[1]:.2f}"
@@ -114,7 +125,7 @@ def main(argv: list[str] | None = None) -> int:
                 f"{x['towers'][0]} / {x['towers'][1]}",
                 f"{x['best_mean']:.2f} ({ci(x['best_ci'])})",
                 f"{x['baseline_mean']:.2f} ({ci(x['baseline_ci'])})",
-                f"{x['ratio']:.2f}x",
+                "-" if x["ratio"] is None else f"{x['ratio']:.2f}x",
                 f"{x['difference']:+.2f} ({x['difference_ci'][0]:+.2f} to {x['difference_ci'][1]:+.2f})",
                 p(x["p"]),
                 "no" if x["cis_overlap"] else "yes",

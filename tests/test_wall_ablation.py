@@ -54,6 +54,9 @@ def test_the_wall_filter_applies_its_filters_in_the_order_given():
     assert WallFilter(filters=("interlock",)).choose(out, MIDDLE, RNG).index == 0
     with pytest.raises(ValueError, match="unknown wall filters: slope"):
         WallFilter(filters=("slope",))
+    for bad in ("area", ("area", "area")):
+        with pytest.raises(ValueError, match="distinct filter names"):
+            WallFilter(filters=bad)
 
 
 def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale_stones):
@@ -94,7 +97,8 @@ def _row(variant, wall, stones, survived=1):
         "wall": wall,
         "seed": 7,
         "stones": stones,
-        "per_course": f"{stones}",
+        "planned": stones + 1,
+        "per_course": f"{stones + 1}",
         "complete": int(stones >= 3),
         "verified": 1,
         "max_displacement_mm": 1.5,
@@ -127,21 +131,27 @@ def test_walls_csv_round_trip_and_the_paired_difference(tmp_path):
     (tmp_path / "bad.csv").write_text("variant,wall\npaper,0\n")
     with pytest.raises(DrystackError, match="not a walls.csv"):
         read_wall_rows(tmp_path / "bad.csv")
+    text = path.read_text()
+    for broken in (text.replace("paper,1,", "paper,x,"), text.replace(",2.25,", ",,")):
+        (tmp_path / "bad.csv").write_text(broken)
+        with pytest.raises(DrystackError, match="a row of walls.csv is malformed"):
+            read_wall_rows(tmp_path / "bad.csv")
 
 
 def test_the_wall_ablation_plans_verifies_shakes_and_resumes(shale_stones, tmp_path):
     exp = WallAblation(tuple(shale_stones), seed=5, wall=WALL, config=CONFIG)
     rows = run_wall_ablation(exp, ["paper"], 1, tmp_path)
     (row,) = rows
-    assert row["variant"] == "paper" and row["stones"] == int(row["per_course"]) >= 1
+    assert row["variant"] == "paper" and row["planned"] == int(row["per_course"]) >= 1
     # one course on the ground stands when rebuilt (as in test_wall)
     assert row["verified"] == 1 and row["max_displacement_mm"] <= 10
-    assert row["shake_survived"] in (0, 1) and row["candidates"] > 0
+    assert row["stones"] == row["planned"] and row["candidates"] > 0
+    assert (row["shake_failure_s"] == "") == bool(row["shake_survived"])
     assert read_wall_rows(tmp_path / "walls.csv") == rows
     seen = []
     again = run_wall_ablation(exp, ["paper"], 1, tmp_path, progress=lambda *a: seen.append(a))
     assert again == rows and seen == [(1, 1, None)]  # nothing planned again
-    with pytest.raises(DrystackError, match="other settings"):
+    with pytest.raises(DrystackError, match="other settings.*delete walls.csv and run.json"):
         run_wall_ablation(replace(exp, seed=6), ["paper"], 1, tmp_path)
 
 

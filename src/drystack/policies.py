@@ -102,12 +102,15 @@ class WallFilter(Policy):
     ``filters`` (for the ablation): which of :data:`WALL_FILTERS` apply, in what order; each
     that compares with a mean takes it over the set the filter before it left, except the area
     filter, whose mean is over all stable poses as in the paper. ``X_Fk`` is the set after the
-    k-th filter applied (the paper's numbering in its order).
+    k-th filter applied (the paper's numbering in its order). In another order, ``relax`` may
+    fall back to a set that Filter 1 has not yet cut.
     """
 
     name = "hierarchical"
 
     def __init__(self, relax: bool = False, filters: tuple[str, ...] = WALL_FILTERS):
+        if isinstance(filters, str) or len(set(filters)) != len(filters):
+            raise ValueError("filters: a sequence of distinct filter names")
         unknown = set(filters) - set(WALL_FILTERS)
         if unknown:
             raise ValueError(f"unknown wall filters: {', '.join(sorted(unknown))}")

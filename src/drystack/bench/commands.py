@@ -350,11 +350,14 @@ def cmd_bench_wall_ablation(args) -> int:
 
     from drystack.bench.executor import Executor
     from drystack.bench.wall_ablation import (
+        MIN_COURSE_STONES,
         WallAblation,
         paired_wall_difference,
         read_wall_rows,
         run_wall_ablation,
         summarise_walls,
+        wall_variants,
+        wanted_rows,
         write_wall_ablation_reports,
     )
     from drystack.cli import console, err_console, load_stones, progress_bar
@@ -374,17 +377,7 @@ def cmd_bench_wall_ablation(args) -> int:
         support=SupportConfig(method=args.support or base.support.method),
         max_trials=args.max_trials or base.max_trials,
     )
-    if not args.stones and not args.generate:
-        args.generate = "shale:24"  # the demo's stone set
-    experiment = WallAblation(
-        tuple(load_stones(args)),
-        args.seed,
-        wall,
-        config,
-        shake_amplitude_m=args.shake_mm / 1000,
-        shake_frequency_hz=args.shake_hz,
-    )
-    table = experiment.variants()
+    table = wall_variants(config)
     names = (
         list(table)
         if args.variants == "all"
@@ -396,22 +389,36 @@ def cmd_bench_wall_ablation(args) -> int:
             f"unknown variant '{bad[0] if bad else args.variants}' (choose from all, {', '.join(table)})"
         )
     names = list(dict.fromkeys(names))
-    out = Path(args.out)
-    source = f"--stones {args.stones}" if args.stones else f"--generate {args.generate}"
-    command = (
-        f"drystack bench wall-ablation --variants {args.variants} --walls {args.walls} {source} "
-        f"--seed {args.seed} --length {args.length:g} --thickness {args.thickness:g} "
-        f"--courses {args.courses} --support {config.support.method} --max-trials "
-        f"{config.max_trials} --shake-mm {args.shake_mm:g} --shake-hz {args.shake_hz:g} "
-        f"--workers {args.workers} --out {args.out}"
+    if not args.stones and not args.generate:
+        args.generate = "shale:24"  # the demo's stone set
+    experiment = WallAblation(
+        tuple(load_stones(args)),
+        args.seed,
+        wall,
+        config,
+        shake_amplitude_m=args.shake_mm / 1000,
+        shake_frequency_hz=args.shake_hz,
     )
+    out = Path(args.out)
+    address = f" --address {args.address}" if args.address else ""
+    command = (
+        f"drystack bench wall-ablation --variants {args.variants} --walls {args.walls} "
+        f"{_source(args)} --seed {args.seed} --length {args.length:g} --thickness "
+        f"{args.thickness:g} --courses {args.courses} --support {config.support.method} "
+        f"--max-trials {config.max_trials} --shake-mm {args.shake_mm:g} --shake-hz "
+        f"{args.shake_hz:g} --executor {args.executor}{address} --workers {args.workers} "
+        f"--out {args.out}"
+    )
+    e = experiment
 
     def note(rows):
         return (
-            f"{len(rows)} walls; wall i of every variant has the same seed. Complete: every course "
-            "with at least 3 stones. Verified: every stone within 10 mm after 5 s, rebuilt from "
-            f"the plan. Shake: {args.shake_mm:g} mm at {args.shake_hz:g} Hz across the wall for "
-            f"5 s. Command: `{command}`."
+            f"{len(rows)} walls; wall i of every variant has the same seed. Stones: those that "
+            f"stood, within {1000 * e.verify_tolerance_m:g} mm of their planned poses after "
+            f"{e.verify_seconds:g} s rebuilt from the plan (planned: all the plan placed). "
+            f"Complete: every course with at least {MIN_COURSE_STONES} stones. Verified: every "
+            f"stone stood. Shake: {args.shake_mm:g} mm at {args.shake_hz:g} Hz across the wall "
+            f"for {e.shake_seconds:g} s. Command: `{command}`."
         )
 
     def write(rows):
@@ -423,7 +430,7 @@ def cmd_bench_wall_ablation(args) -> int:
         def progress(done, total, row):
             update(done, total)
             if row is not None:
-                write(read_wall_rows(out / "walls.csv"))
+                write(wanted_rows(read_wall_rows(out / "walls.csv"), names, args.walls))
                 if not err_console.is_terminal:
                     err_console.print(
                         f"[{done}/{total}] {row['variant']} wall {row['wall']}: {row['per_course']} "
@@ -437,7 +444,7 @@ def cmd_bench_wall_ablation(args) -> int:
         try:
             rows = run_wall_ablation(experiment, names, args.walls, out, executor, progress)
         except KeyboardInterrupt:
-            kept = read_wall_rows(out / "walls.csv")
+            kept = wanted_rows(read_wall_rows(out / "walls.csv"), names, args.walls)
             write(kept)
             err_console.print(
                 f"interrupted: {len(kept)} walls kept in {out / 'walls.csv'}; run the same command to resume"
@@ -521,15 +528,18 @@ def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
         )
 
 
+def _source(args, default: str = "shale:23") -> str:
+    """The stone source of a command line: ``--stones DIR [--scale S]`` or ``--generate``."""
+    if args.stones:
+        return f"--stones {args.stones}" + (f" --scale {args.scale:g}" if args.scale else "")
+    return f"--generate {args.generate or default}"
+
+
 def _command(args, head: str = "drystack bench towers", selection: str | None = None) -> str:
     """The command line (``head``: ``drystack bench towers`` or ``... ablation``, which has
     ``selection`` instead of ``--methods`` and no tuning) of these arguments, every option
     spelt out."""
-    source = (
-        f"--stones {args.stones}" if args.stones else f"--generate {args.generate or 'shale:23'}"
-    )
-    if args.stones and args.scale:
-        source += f" --scale {args.scale:g}"
+    source = _source(args)
     tuning = selection is None
     parts = [
         head,

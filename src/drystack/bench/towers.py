@@ -414,8 +414,9 @@ def _comparable(settings: dict) -> dict:
     return json.loads(json.dumps(settings))  # tuples -> lists, as read back from the file
 
 
-def check_run_folder(out: Path, experiment: Experiment) -> None:
-    """Record the settings in ``out/run.json``, or check that they match the ones there."""
+def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.csv") -> None:
+    """Record the settings in ``out/run.json``, or check that they match the ones there
+    (``results``: the file of the run's rows, named in the error)."""
     import json
 
     path = out / "run.json"
@@ -430,7 +431,7 @@ def check_run_folder(out: Path, experiment: Experiment) -> None:
             diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             raise DrystackError(
                 f"{out} holds the results of a run with other settings ({', '.join(diff)} differ); "
-                "use another --out folder, or delete towers.csv and run.json there"
+                f"use another --out folder, or delete {results} and run.json there"
             )
         return
     atomic_write_json(path, {**settings, "drystack": __version__})

@@ -41,6 +41,7 @@ CSV_FIELDS = (
     "wall",
     "seed",
     "stones",
+    "planned",
     "per_course",
     "complete",
     "verified",
@@ -49,6 +50,17 @@ CSV_FIELDS = (
     "shake_failure_s",
     "candidates",
     "seconds",
+)
+
+INT_FIELDS = (
+    "wall",
+    "seed",
+    "stones",
+    "planned",
+    "complete",
+    "verified",
+    "shake_survived",
+    "candidates",
 )
 
 MIN_COURSE_STONES = 3
@@ -118,7 +130,9 @@ def run_wall(job: WallJob) -> dict:
         "variant": job.variant,
         "wall": job.wall_index,
         "seed": job.seed,
-        "stones": len(plan.steps),
+        # as the tower experiment counts its height: the stones that stand rebuilt from the plan
+        "stones": sum(d.displacement_m <= job.verify_tolerance_m for d in ver.stones),
+        "planned": len(plan.steps),
         "per_course": " ".join(str(n) for n in per),
         "complete": int(len(per) == job.wall.courses and min(per) >= MIN_COURSE_STONES),
         "verified": int(ver.passed),
@@ -196,24 +210,30 @@ def read_wall_rows(path: Path) -> list[dict]:
     """The rows of a ``walls.csv`` (typed); an empty list when there is no file."""
     if not path.exists():
         return []
-    text = path.read_text(encoding="utf-8")
-    reader = csv.DictReader(io.StringIO(text))
-    if reader.fieldnames is None or set(CSV_FIELDS) - set(reader.fieldnames):
-        raise DrystackError(f"{path}: not a walls.csv (its columns are {reader.fieldnames})")
     rows = []
     try:
+        reader = csv.DictReader(io.StringIO(path.read_text(encoding="utf-8")))
+        if reader.fieldnames is None or set(CSV_FIELDS) - set(reader.fieldnames):
+            raise DrystackError(f"{path}: not a walls.csv (its columns are {reader.fieldnames})")
         for r in reader:
             row: dict = {k: r[k] for k in CSV_FIELDS}
-            for k in ("wall", "seed", "stones", "complete", "verified", "shake_survived"):
+            for k in INT_FIELDS:
                 row[k] = int(row[k])
-            row["candidates"] = int(row["candidates"])
             for k in ("max_displacement_mm", "seconds"):
                 row[k] = float(row[k])
             row["shake_failure_s"] = float(r["shake_failure_s"]) if r["shake_failure_s"] else ""
+            if (row["shake_failure_s"] == "") != bool(row["shake_survived"]):
+                raise ValueError("shake_failure_s is set exactly when the shake was not survived")
             rows.append(row)
-    except (ValueError, TypeError) as e:
+    except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as e:
         raise DrystackError(f"{path}: a row of walls.csv is malformed ({e})") from None
     return rows
+
+
+def wanted_rows(rows: list[dict], names: list[str], walls: int) -> list[dict]:
+    """The rows of the variants ``names``, walls 0 to ``walls`` - 1."""
+    keep = set(names)
+    return [r for r in rows if r["variant"] in keep and r["wall"] < walls]
 
 
 def write_wall_rows(path: Path, rows: list[dict], order: list[str]) -> Path:
@@ -239,7 +259,7 @@ def run_wall_ablation(
     """Run (or resume) the ablation into ``out``; every finished wall is in ``walls.csv``
     before the next is reported. Returns the rows of ``names``, ``walls`` each."""
     out.mkdir(parents=True, exist_ok=True)
-    check_run_folder(out, experiment)
+    check_run_folder(out, experiment, "walls.csv")
     csv_path = out / "walls.csv"
     rows = read_wall_rows(csv_path)
     done = {(r["variant"], r["wall"]) for r in rows}
@@ -262,8 +282,7 @@ def run_wall_ablation(
     if isinstance(executor, int):
         executor = Executor(workers=executor)
     executor.map(run_wall, jobs, keep)
-    wanted = set(names)
-    return [r for r in rows if r["variant"] in wanted and r["wall"] < walls]
+    return wanted_rows(rows, names, walls)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -276,6 +295,7 @@ class WallSummary:
     walls: int
     mean_stones: float
     ci95: float
+    mean_planned: float
     complete: int
     verified: int
     shake_survived: int
@@ -301,6 +321,7 @@ def summarise_walls(rows: list[dict], order: list[str]) -> list[WallSummary]:
                 len(mine),
                 float(h.mean()),
                 ci,
+                float(np.mean([r["planned"] for r in mine])),
                 sum(r["complete"] for r in mine),
                 sum(r["verified"] for r in mine),
                 sum(r["shake_survived"] for r in mine),
@@ -330,9 +351,10 @@ def wall_ablation_markdown(rows: list[dict], table: dict[str, WallVariant], note
     lines = [
         "# Ablation of the paper's wall filter",
         "",
-        "| variant | filters, in order | support | walls | mean stones | 95 % CI | "
-        "minus the paper's filter (paired) | 95 % CI | complete | verified | survived the shake |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "| variant | filters, in order | support | walls | mean stones that stood | 95 % CI | "
+        "minus the paper's filter (paired) | 95 % CI | planned | complete | verified | "
+        "survived the shake |",
+        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for s in summarise_walls(rows, list(table)):
         v = table[s.variant]
@@ -349,7 +371,8 @@ def wall_ablation_markdown(rows: list[dict], table: dict[str, WallVariant], note
         )
         lines.append(
             f"| {s.variant} | {', '.join(v.filters) or '(none)'} | {v.support} | {s.walls} | "
-            f"{s.mean_stones:.2f} | {band} | {diff} | {ci} | {s.complete}/{s.walls} | "
+            f"{s.mean_stones:.2f} | {band} | {diff} | {ci} | {s.mean_planned:.2f} | "
+            f"{s.complete}/{s.walls} | "
             f"{s.verified}/{s.walls} | {s.shake_survived}/{s.walls} |"
         )
     if note:
@@ -374,7 +397,7 @@ def wall_ablation_png(rows: list[dict], table: dict[str, WallVariant], path: Pat
     ax.barh(y, [s.mean_stones for s in summ], xerr=err, color=colours, capsize=3, alpha=0.85)
     ax.set_yticks(y)
     ax.set_yticklabels([f"{s.variant} ({s.walls})" for s in summ])
-    ax.set_xlabel("mean stones per wall (95 % CI)")
+    ax.set_xlabel("mean stones that stood per wall (95 % CI)")
     bx.barh(y, [s.shake_survived / s.walls for s in summ], color=colours, alpha=0.85)
     bx.set_xlim(0, 1)
     bx.set_xlabel("walls that survived the shake")
