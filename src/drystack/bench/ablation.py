@@ -103,11 +103,14 @@ class AblationExperiment(Experiment):
         )
 
 
-def paired_difference(rows: list[dict], a: str, b: str) -> tuple[int, float, float]:
+def paired_difference(
+    rows: list[dict], a: str, b: str, group: str = "method", unit: str = "tower"
+) -> tuple[int, float, float]:
     """(towers in both, mean of a - b over the towers both ran, half-width of its 95 % paired
-    t confidence interval; nan with fewer than two pairs)."""
-    ha = {r["tower"]: r["stones"] for r in rows if r["method"] == a}
-    hb = {r["tower"]: r["stones"] for r in rows if r["method"] == b}
+    t confidence interval; nan with fewer than two pairs). ``group`` and ``unit`` name the
+    rows' variant and index columns (``variant`` and ``wall`` for the wall ablation)."""
+    ha = {r[unit]: r["stones"] for r in rows if r[group] == a}
+    hb = {r[unit]: r["stones"] for r in rows if r[group] == b}
     common = sorted(set(ha) & set(hb))
     d = np.array([ha[i] - hb[i] for i in common], dtype=float)
     if len(d) < 2:

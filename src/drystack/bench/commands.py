@@ -263,22 +263,11 @@ def cmd_bench_ablation(args) -> int:
     from drystack.bench.executor import Executor
     from drystack.bench.towers import summarise
     from drystack.cli import console, load_stones
-    from drystack.errors import DrystackError
 
     executor = Executor(args.executor, args.workers, args.address)
     tower, config = _tower_setup(args)
     table = variants(config)
-    names = (
-        list(table)
-        if args.variants == "all"
-        else [v.strip() for v in args.variants.split(",") if v.strip()]
-    )
-    bad = [n for n in names if n not in table]
-    if bad or not names:
-        raise DrystackError(
-            f"unknown variant '{bad[0] if bad else args.variants}' (choose from all, {', '.join(table)})"
-        )
-    names = list(dict.fromkeys(names))
+    names = _variant_names(args.variants, table)
     experiment = AblationExperiment(tuple(load_stones(args)), args.seed, tower, config)
     out = Path(args.out)
     command = " ".join(
@@ -378,17 +367,7 @@ def cmd_bench_wall_ablation(args) -> int:
         max_trials=args.max_trials or base.max_trials,
     )
     table = wall_variants(config)
-    names = (
-        list(table)
-        if args.variants == "all"
-        else [v.strip() for v in args.variants.split(",") if v.strip()]
-    )
-    bad = [n for n in names if n not in table]
-    if bad or not names:
-        raise DrystackError(
-            f"unknown variant '{bad[0] if bad else args.variants}' (choose from all, {', '.join(table)})"
-        )
-    names = list(dict.fromkeys(names))
+    names = _variant_names(args.variants, table)
     if not args.stones and not args.generate:
         args.generate = "shale:24"  # the demo's stone set
     experiment = WallAblation(
@@ -526,6 +505,19 @@ def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
             markup=False,
             soft_wrap=True,
         )
+
+
+def _variant_names(spec: str, table: dict) -> list[str]:
+    """The ablation variants ``spec`` names (``all`` or a comma-separated list), each once."""
+    from drystack.errors import DrystackError
+
+    names = list(table) if spec == "all" else [v.strip() for v in spec.split(",") if v.strip()]
+    bad = [n for n in names if n not in table]
+    if bad or not names:
+        raise DrystackError(
+            f"unknown variant '{bad[0] if bad else spec}' (choose from all, {', '.join(table)})"
+        )
+    return list(dict.fromkeys(names))
 
 
 def _source(args, default: str = "shale:23") -> str:

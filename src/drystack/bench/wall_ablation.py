@@ -24,6 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
+from drystack.bench.ablation import paired_difference
 from drystack.bench.executor import Executor
 from drystack.bench.towers import check_run_folder, stone_set_hash, t_quantile_975, tower_seed
 from drystack.errors import DrystackError
@@ -332,17 +333,7 @@ def summarise_walls(rows: list[dict], order: list[str]) -> list[WallSummary]:
 
 def paired_wall_difference(rows: list[dict], a: str, b: str) -> tuple[int, float, float]:
     """(walls in both, mean stones of a - b over them, half-width of the paired 95 % t CI)."""
-    ha = {r["wall"]: r["stones"] for r in rows if r["variant"] == a}
-    hb = {r["wall"]: r["stones"] for r in rows if r["variant"] == b}
-    common = sorted(set(ha) & set(hb))
-    d = np.array([ha[i] - hb[i] for i in common], dtype=float)
-    if len(d) < 2:
-        return len(d), float(d.mean()) if len(d) else math.nan, math.nan
-    return (
-        len(d),
-        float(d.mean()),
-        t_quantile_975(len(d) - 1) * float(d.std(ddof=1)) / math.sqrt(len(d)),
-    )
+    return paired_difference(rows, a, b, group="variant", unit="wall")
 
 
 def wall_ablation_markdown(rows: list[dict], table: dict[str, WallVariant], note: str = "") -> str:
