@@ -507,3 +507,39 @@ def test_stones_reserved_for_the_top_course_are_broad_flat_ones_not_tried_below(
     tried = {t["stone"] for r in plan.metrics["placements"] for t in r["trials"]}
     assert {r["course"] for r in plan.metrics["placements"]} == {0}
     assert tried == {s.id for s in shale_stones} - reserved
+
+
+def test_broad_first_walls_try_the_broadest_stones_first_still_by_fit(shale_stones):
+    from dataclasses import replace
+
+    broad = sorted(shale_stones, key=lambda s: -s.footprint_m2)
+    config = replace(CONFIG, max_trials=4, stone_order="broad-first")
+    for level, expect in ((False, [s.id for s in broad[:4]]), (True, None)):
+        plan = plan_wall(
+            shale_stones, WALL, _RefuseAll(), replace(config, level_courses=level), seed=4
+        )
+        tried = [t["stone"] for t in plan.metrics["placements"][0]["trials"]]
+        if expect is not None:
+            assert tried == expect  # unlevelled: exactly the four broadest, broadest first
+        else:  # levelled: the same four, sorted by their fit to the course line
+            assert sorted(tried) == sorted(s.id for s in broad[:4])
+    assert config.to_json()["stone_order"] == "broad-first"
+    assert "stone_order" not in CONFIG.to_json()
+    with pytest.raises(ValueError, match="unknown stone order"):
+        PlannerConfig(stone_order="tallest-first")
+
+
+def test_a_plan_records_its_wall_filters_only_where_they_are_not_the_papers(shale_stones):
+    from dataclasses import replace
+
+    from drystack.policies import WALL_FILTERS, WallFilter
+
+    class Refusing(WallFilter):
+        def choose(self, candidates, context, rng):
+            return Decision(None, {"X_F": len(candidates)})
+
+    config = replace(CONFIG, max_trials=1)
+    reordered = plan_wall(shale_stones, WALL, Refusing(filters=WALL_FILTERS[::-1]), config, seed=4)
+    assert reordered.parameters["filters"] == list(WALL_FILTERS[::-1])
+    paper = plan_wall(shale_stones, WALL, Refusing(), config, seed=4)
+    assert "filters" not in paper.parameters and paper.parameters["policy"] == "hierarchical"

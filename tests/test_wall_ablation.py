@@ -67,6 +67,7 @@ def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale
         "reversed",
         "no-filter",
         "support-contacts",
+        "broad-first",
     ]
     assert table["no-area"].filters == ("inward", "thrust", "height", "interlock")
     assert (
@@ -79,6 +80,10 @@ def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale
         ).count("support-geometric")
         == 1
     )
+    broad = wall_variants(replace(PlannerConfig(), stone_order="broad-first"))
+    assert "broad-first" not in broad and broad["random-order"].planner == (
+        ("stone_order", "random"),
+    )
     exp = WallAblation(tuple(shale_stones), seed=5, wall=WALL, config=CONFIG)
     jobs = {n: [exp.job(n, i) for i in range(2)] for n in table}
     assert len({js[0].seed for js in jobs.values()}) == 1  # wall 0: one seed for every variant
@@ -86,7 +91,10 @@ def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale
     for name, js in jobs.items():
         assert js[0].filters == table[name].filters
         expect = "contacts" if name == "support-contacts" else CONFIG.support.method
-        assert js[0].config == replace(CONFIG, support=replace(CONFIG.support, method=expect))
+        order = "broad-first" if name == "broad-first" else "random"
+        assert js[0].config == replace(
+            CONFIG, support=replace(CONFIG.support, method=expect), stone_order=order
+        )
     with pytest.raises(DrystackError, match="unknown variant 'no-slope'"):
         exp.job("no-slope", 0)
 
@@ -126,7 +134,8 @@ def test_walls_csv_round_trip_and_the_paired_difference(tmp_path):
         and h == pytest.approx(12.706 * 0.7071 / 2**0.5, rel=1e-3)
     )
     md = wall_ablation_markdown(rows, wall_variants(PlannerConfig()))
-    assert "| paper | inward, thrust, area, height, interlock | geometric | 2 | 3.50 |" in md
+    paper = "| paper | inward, thrust, area, height, interlock | geometric | as the experiment |"
+    assert paper + " 2 | 3.50 |" in md
     assert "| -1.50 |" in md and "| 0/2 | 2/2 | 1/2 |" in md
     (tmp_path / "bad.csv").write_text("variant,wall\npaper,0\n")
     with pytest.raises(DrystackError, match="not a walls.csv"):

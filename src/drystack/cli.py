@@ -308,6 +308,7 @@ def cmd_wall(args) -> int:
         rebuilt_stand_s=args.rebuilt_stand,
         course_retries=args.course_retries,
         max_bed_tilt_deg=args.max_bed_tilt,
+        stone_order=args.stone_order,
     )
     policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
@@ -440,6 +441,7 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
 def build_parser() -> argparse.ArgumentParser:
     from drystack.planner import PlannerConfig
     from drystack.policies import WALL_POLICIES
+    from drystack.stones import STONE_ORDERS
     from drystack.targets import Wall
 
     planner = PlannerConfig()  # the wall command's defaults are the planner's
@@ -659,6 +661,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=planner.max_bed_tilt_deg,
         help="below the top course, keep only poses whose thinnest extent stands within DEG of "
         "vertical (default: any)",
+    )
+    wall.add_argument(
+        "--stone-order",
+        choices=STONE_ORDERS,
+        default=planner.stone_order,
+        help="the stones a placement tries: drawn at random (Algorithm 3) or the broadest "
+        f"first, each still sorted by its fit to the course line (default {planner.stone_order})",
     )
     wall.add_argument(
         "--max-commits",

@@ -23,8 +23,8 @@ from drystack.features import pose_features
 from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, Snapshot, World
 from drystack.plan import Plan, Step
-from drystack.policies import Candidate, PlacementContext, Policy, WallFilter
-from drystack.stones import Stone
+from drystack.policies import WALL_FILTERS, Candidate, PlacementContext, Policy, WallFilter
+from drystack.stones import Stone, check_stone_order
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Wall, supporters
 from drystack.verify import verify
@@ -187,6 +187,14 @@ class PlannerConfig:
     the generated shale stones are chunky (middle over smallest extent 1.0-2.6), and the four
     kept back were among those the third course needed.
 
+    With ``stone_order`` ``broad-first`` (beyond the paper; ``random``: Algorithm 3), the
+    ``max_trials`` stones a placement tries are the broadest remaining ones
+    (:attr:`~drystack.stones.Stone.footprint_m2`), still sorted by their fit to the course line
+    (broadest first among equal fits): the order of the tower method ``broad-filter``, whose
+    towers lost 0.67 stones on average with the stones in random order instead (the tower
+    ablation, ``results/ablation``); walls try it in the wall ablation's ``broad-first``
+    variant.
+
     ``tilt_test_deg`` at 1.5 instead of 3 did not feed the top course either, though at 3 deg the tilt
     test rejects most of the poses chosen for it (seed 1: all 23): seeds 1, 4 and 5 built 5 / 3 / 1 /
     0, 5 / 4 / 1 / 0 and 4 / 5 / 3 / 0 (``results/wall-tilttest1.5.md``), the failures of the top
@@ -230,6 +238,10 @@ class PlannerConfig:
     course_retries: int = 0
     max_bed_tilt_deg: float | None = None
     reserve_top_stones: int = 0
+    stone_order: str = "random"
+
+    def __post_init__(self):
+        check_stone_order(self.stone_order)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -246,6 +258,8 @@ class PlannerConfig:
             del d["max_bed_tilt_deg"]
         if d["reserve_top_stones"] == 0:
             del d["reserve_top_stones"]
+        if d["stone_order"] == "random":
+            del d["stone_order"]
         if d["feasible"]["screen_factor"] == 1:
             for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):
                 del d["feasible"][k]
@@ -379,16 +393,16 @@ class WallPlanner:
             ],
         }
 
+        parameters = {"policy": self.policy.name}
+        filters = getattr(self.policy, "filters", WALL_FILTERS)
+        if filters != WALL_FILTERS:  # the ablation's: recorded only where not the paper's
+            parameters["filters"] = list(filters)
         return Plan(
             target=wall.to_json(),
             stones={s.id: s for s in self.stones},
             steps=list(self.steps),
             seed=self.seed,
-            parameters={
-                "policy": self.policy.name,
-                "planner": self.config.to_json(),
-                "drystack": __version__,
-            },
+            parameters={**parameters, "planner": self.config.to_json(), "drystack": __version__},
             metrics=metrics,
             unplaced=[s.id for s in self.remaining],
         )
@@ -587,6 +601,8 @@ class WallPlanner:
         if self.reserved and course < self.wall.courses - 1:
             pool = [s for s in self.remaining if s.id not in self.reserved] or self.remaining
         order = [pool[i] for i in self.rng.permutation(len(pool))]
+        if self.config.stone_order == "broad-first":
+            order.sort(key=lambda s: -s.footprint_m2)
         order = order[: self.config.max_trials]
         if line is not None:
             bin_m = self.config.fit_bin_m
@@ -905,7 +921,7 @@ def reserved_for_top(stones: list[Stone], k: int) -> frozenset[str]:
         return frozenset()
     flat = sorted(stones, key=lambda s: -s.extents_m[1] / s.extents_m[2])
     flat = flat[: max(k, (len(stones) + 1) // 2)]
-    broad = sorted(flat, key=lambda s: -s.extents_m[0] * s.extents_m[1])
+    broad = sorted(flat, key=lambda s: -s.footprint_m2)
     return frozenset(s.id for s in broad[:k])
 
 

@@ -29,6 +29,16 @@ MANIFEST_FORMAT = "drystack.stones/1"
 SHALE_DENSITY_KG_M3 = 2650.0
 
 
+STONE_ORDERS = ("random", "broad-first")
+"""Which stones a placement tries: drawn at random (Algorithm 3), or, beyond the paper, the
+broadest first (:attr:`Stone.footprint_m2`), as a mason builds broad stones first."""
+
+
+def check_stone_order(order: str) -> None:
+    if order not in STONE_ORDERS:
+        raise ValueError(f"unknown stone order '{order}' (choose from {', '.join(STONE_ORDERS)})")
+
+
 @dataclass(frozen=True)
 class StoneConfig:
     """How meshes become stones.
@@ -102,6 +112,11 @@ class Stone:
         """Bounding-box edge lengths along the principal axes, largest first, m."""
         e = self.vertices.max(axis=0) - self.vertices.min(axis=0)
         return tuple(float(v) for v in sorted(e, reverse=True))
+
+    @property
+    def footprint_m2(self) -> float:
+        """Largest times middle extent, m^2: how broad the stone is lying flat."""
+        return self.extents_m[0] * self.extents_m[1]
 
     @property
     def convex(self) -> bool:

@@ -45,7 +45,7 @@ from drystack.policies import (
     Policy,
     TowerFilter,
 )
-from drystack.stones import Stone
+from drystack.stones import Stone, check_stone_order
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower
 
@@ -101,9 +101,6 @@ class LookaheadConfig:
     orientations_per_position: int = 2
 
 
-STONE_ORDERS = ("random", "broad-first")
-
-
 @dataclass(frozen=True)
 class TowerConfig:
     """Tower planner settings; units in the names. ``max_trials`` is Algorithm 3's maximum
@@ -131,10 +128,7 @@ class TowerConfig:
     support: SupportConfig = field(default_factory=SupportConfig)
 
     def __post_init__(self):
-        if self.stone_order not in STONE_ORDERS:
-            raise ValueError(
-                f"unknown stone order '{self.stone_order}' (choose from {', '.join(STONE_ORDERS)})"
-            )
+        check_stone_order(self.stone_order)
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -448,7 +442,7 @@ class TowerPlanner:
         deferred = []
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
         if config.stone_order == "broad-first":
-            order.sort(key=lambda s: -s.extents_m[0] * s.extents_m[1])
+            order.sort(key=lambda s: -s.footprint_m2)
         order = order[: config.max_trials]
         for trial, stone in enumerate(order, start=1):
             run_rng = np.random.default_rng(self.rng.integers(2**63))

@@ -24,8 +24,8 @@ import numpy as np
 from drystack.bench.towers import (
     Experiment,
     TowerJob,
+    mean_ci95,
     summarise,
-    t_quantile_975,
     tower_seed,
 )
 from drystack.fileio import atomic_write_bytes, atomic_write_text
@@ -112,11 +112,13 @@ def paired_difference(
     ha = {r[unit]: r["stones"] for r in rows if r[group] == a}
     hb = {r[unit]: r["stones"] for r in rows if r[group] == b}
     common = sorted(set(ha) & set(hb))
-    d = np.array([ha[i] - hb[i] for i in common], dtype=float)
-    if len(d) < 2:
-        return len(d), float(d.mean()) if len(d) else math.nan, math.nan
-    ci = t_quantile_975(len(d) - 1) * float(d.std(ddof=1)) / math.sqrt(len(d))
-    return len(d), float(d.mean()), ci
+    mean, _, ci = mean_ci95(ha[i] - hb[i] for i in common)
+    return len(common), mean, ci
+
+
+def planner_label(planner: tuple[tuple[str, object], ...]) -> str:
+    """A variant's planner settings as a table cell."""
+    return ", ".join(f"{k} {x}" for k, x in planner) or "as the experiment"
 
 
 def ablation_markdown(rows: list[dict], table: dict[str, Variant], note: str = "") -> str:
@@ -143,7 +145,7 @@ def ablation_markdown(rows: list[dict], table: dict[str, Variant], note: str = "
             ci = "" if math.isnan(h) else f"{d - h:+.2f} to {d + h:+.2f}"
         lines.append(
             f"| {name} | {', '.join(v.filters) or '(none)'} | {v.support} | "
-            f"{', '.join(f'{k} {x}' for k, x in v.planner) or 'as the experiment'} | "
+            f"{planner_label(v.planner)} | "
             f"{s.towers} | {s.mean:.2f} | {s.low:.2f} - {s.high:.2f} | {diff} | {ci} | {stops} |"
         )
     if note:

@@ -576,6 +576,7 @@ def _note(args, rows) -> str:
 
 
 def _tower_options(p: argparse.ArgumentParser) -> None:
+    from drystack.stones import STONE_ORDERS
     from drystack.support import SUPPORT_METHODS, SupportConfig
 
     p.add_argument("--seed", type=int, default=0)
@@ -607,7 +608,7 @@ def _tower_options(p: argparse.ArgumentParser) -> None:
     )
     p.add_argument(
         "--stone-order",
-        choices=("random", "broad-first"),
+        choices=STONE_ORDERS,
         default="random",
         help="the stones tried per placement: at random (default, the paper) or the broadest "
         "first (largest times middle extent)",

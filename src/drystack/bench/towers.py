@@ -158,43 +158,49 @@ def run_jobs(
 # towers.csv
 
 
-def read_rows(path: Path) -> list[dict]:
-    """The rows of a ``towers.csv`` (typed); an empty list when there is no file."""
+def read_csv_rows(
+    path: Path, kind: str, fields: Iterable[str], convert: dict[str, Callable]
+) -> list[dict]:
+    """The rows of a results CSV of ``kind`` (e.g. ``towers.csv``; ``fields`` its columns,
+    ``convert`` the typed ones by column; the others stay strings); an empty list when there
+    is no file. A file of other
+    columns or a malformed row is a one-line :class:`DrystackError`, as is a row that a
+    converter refuses with ``ValueError``."""
     if not path.exists():
         return []
+    fields = tuple(fields)
     try:
         reader = csv.DictReader(io.StringIO(path.read_text(encoding="utf-8")))
-        if reader.fieldnames is None or set(CSV_FIELDS) - set(reader.fieldnames):
-            raise DrystackError(f"{path}: not a towers.csv (its columns are {reader.fieldnames})")
-        rows = []
-        for r in reader:
-            rows.append(
-                {
-                    k: (
-                        r[k]
-                        if k in ("method", "stop_reason")
-                        else float(r[k])
-                        if k == "seconds"
-                        else int(r[k])
-                    )
-                    for k in CSV_FIELDS
-                }
-            )
-    except (ValueError, KeyError) as e:
-        raise DrystackError(f"{path}: a row of towers.csv is malformed ({e})") from None
-    return rows
+        if reader.fieldnames is None or set(fields) - set(reader.fieldnames):
+            raise DrystackError(f"{path}: not a {kind} (its columns are {reader.fieldnames})")
+        return [{k: convert[k](r[k]) if k in convert else r[k] for k in fields} for r in reader]
+    except (ValueError, KeyError, TypeError, UnicodeDecodeError, csv.Error) as e:
+        raise DrystackError(f"{path}: a row of {kind} is malformed ({e})") from None
+
+
+def write_csv_rows(path: Path, rows: Iterable[dict], fields: Iterable[str], key: Callable) -> Path:
+    """Write a results CSV atomically, its rows sorted by ``key``."""
+    fields = tuple(fields)
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=fields, lineterminator="\n")
+    w.writeheader()
+    for r in sorted(rows, key=key):
+        w.writerow({k: r[k] for k in fields})
+    return atomic_write_text(path, buf.getvalue())
+
+
+def read_rows(path: Path) -> list[dict]:
+    """The rows of a ``towers.csv`` (typed); an empty list when there is no file."""
+    convert = {k: int for k in CSV_FIELDS if k not in ("method", "stop_reason", "seconds")}
+    return read_csv_rows(path, "towers.csv", CSV_FIELDS, {**convert, "seconds": float})
 
 
 def write_rows(path: Path, rows: Iterable[dict]) -> Path:
     """Write ``towers.csv`` atomically, rows in method order, then by tower."""
     order = {m: i for i, m in enumerate((*TOWER_METHODS, *EXTRA_TOWER_METHODS))}
-    rows = sorted(rows, key=lambda r: (order.get(r["method"], 99), r["method"], r["tower"]))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: r[k] for k in CSV_FIELDS})
-    return atomic_write_text(path, buf.getvalue())
+    return write_csv_rows(
+        path, rows, CSV_FIELDS, lambda r: (order.get(r["method"], 99), r["method"], r["tower"])
+    )
 
 
 # ---------------------------------------------------------------------------------------------
@@ -206,6 +212,16 @@ def t_quantile_975(dof: int) -> float:
     from scipy.stats import t
 
     return float(t.ppf(0.975, dof))
+
+
+def mean_ci95(values: Iterable[float]) -> tuple[float, float, float]:
+    """(mean, sample s.d., half-width of the 95 % t confidence interval of the mean); the s.d.
+    and half-width are nan with fewer than two values, the mean with none."""
+    h = np.asarray(list(values), dtype=float)
+    if len(h) < 2:
+        return (float(h.mean()) if len(h) else math.nan), math.nan, math.nan
+    sd = float(h.std(ddof=1))
+    return float(h.mean()), sd, t_quantile_975(len(h) - 1) * sd / math.sqrt(len(h))
 
 
 @dataclass(frozen=True)
@@ -236,15 +252,12 @@ def summarise(rows: list[dict]) -> list[MethodSummary]:
         h = np.array([r["stones"] for r in rows if r["method"] == m], dtype=float)
         if len(h) == 0:
             continue
-        sd = float(h.std(ddof=1)) if len(h) > 1 else math.nan
-        ci = t_quantile_975(len(h) - 1) * sd / math.sqrt(len(h)) if len(h) > 1 else math.nan
+        mean, sd, ci = mean_ci95(h)
         stops: dict[str, int] = {}
         for r in rows:
             if r["method"] == m:
                 stops[r["stop_reason"]] = stops.get(r["stop_reason"], 0) + 1
-        out.append(
-            MethodSummary(m, len(h), float(h.mean()), sd, ci, tuple(int(x) for x in h), stops)
-        )
+        out.append(MethodSummary(m, len(h), mean, sd, ci, tuple(int(x) for x in h), stops))
     return out
 
 
@@ -437,6 +450,40 @@ def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.c
     atomic_write_json(path, {**settings, "drystack": __version__})
 
 
+def run_missing(
+    rows: list[dict],
+    wanted: list[tuple[str, int]],
+    key: Callable[[dict], tuple[str, int]],
+    make_job: Callable[[str, int], object],
+    run: Callable[[object], dict],
+    save: Callable[[list[dict]], object],
+    executor: Executor | int = 1,
+    progress: Callable[[int, int, dict | None], None] | None = None,
+) -> None:
+    """Resume a run: the jobs of the ``wanted`` (variant, index) pairs, in that order, that
+    ``rows`` lacks (``key``: a row's pair). Each finished row is appended to ``rows`` and the
+    rows ``save``d before it is reported as ``progress(finished, total, row)`` (first
+    ``progress(finished, total, None)``), so that nothing finished is lost."""
+    done = {key(r) for r in rows}
+    jobs = [make_job(g, i) for g, i in wanted if (g, i) not in done]
+    total = len(wanted)
+    finished = total - len(jobs)
+    if progress is not None:
+        progress(finished, total, None)
+
+    def keep(row: dict) -> None:
+        nonlocal finished
+        rows.append(row)
+        save(rows)
+        finished += 1
+        if progress is not None:
+            progress(finished, total, row)
+
+    if isinstance(executor, int):
+        executor = Executor(workers=executor)
+    executor.map(run, jobs, keep)
+
+
 def run_experiment(
     experiment: Experiment,
     methods: list[str],
@@ -451,23 +498,17 @@ def run_experiment(
     check_run_folder(out, experiment)
     csv_path = out / "towers.csv"
     rows = read_rows(csv_path)
-    done = {(r["method"], r["tower"]) for r in rows}
     # Tower by tower across the methods, so that a run cut short has as many of each method.
-    jobs = [experiment.job(m, i) for i in range(towers) for m in methods if (m, i) not in done]
-    total = len(methods) * towers
-    finished = total - len(jobs)
-    if progress is not None:
-        progress(finished, total, None)
-
-    def keep(row: dict) -> None:
-        nonlocal finished
-        rows.append(row)
-        write_rows(csv_path, rows)
-        finished += 1
-        if progress is not None:
-            progress(finished, total, row)
-
-    run_jobs(jobs, executor, keep)
+    run_missing(
+        rows,
+        [(m, i) for i in range(towers) for m in methods],
+        lambda r: (r["method"], r["tower"]),
+        experiment.job,
+        run_tower,
+        lambda rows: write_rows(csv_path, rows),
+        executor,
+        progress,
+    )
     wanted = set(methods)
     return [r for r in rows if r["method"] in wanted and r["tower"] < towers]
 

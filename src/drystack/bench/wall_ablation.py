@@ -5,7 +5,8 @@ As :mod:`drystack.bench.ablation` does for towers: every variant plans the same 
 stand when rebuilt from its poses) and shaken (a lateral base excitation), and the variants are
 compared wall by wall. The variants (:func:`wall_variants`): the paper's filter as it is; each
 of its five filters removed; the five in reverse order; no filter (a random feasible pose); the
-paper's filter with the other support polygon.
+paper's filter with the other support polygon; and the paper's filter with the broadest stones
+tried first (the stone order of the tower method ``broad-filter``).
 
 Files in the output folder: ``run.json`` (the settings; a rerun with other settings is refused),
 ``walls.csv`` (one row per finished wall: a rerun resumes), ``wall-ablation.md`` and
@@ -14,7 +15,6 @@ Files in the output folder: ``run.json`` (the settings; a rerun with other setti
 
 from __future__ import annotations
 
-import csv
 import io
 import math
 import time
@@ -24,9 +24,17 @@ from pathlib import Path
 
 import numpy as np
 
-from drystack.bench.ablation import paired_difference
+from drystack.bench.ablation import paired_difference, planner_label
 from drystack.bench.executor import Executor
-from drystack.bench.towers import check_run_folder, stone_set_hash, t_quantile_975, tower_seed
+from drystack.bench.towers import (
+    check_run_folder,
+    mean_ci95,
+    read_csv_rows,
+    run_missing,
+    stone_set_hash,
+    tower_seed,
+    write_csv_rows,
+)
 from drystack.errors import DrystackError
 from drystack.fileio import atomic_write_bytes, atomic_write_text
 from drystack.planner import PlannerConfig, plan_wall
@@ -75,6 +83,7 @@ class WallVariant:
     filters: tuple[str, ...]
     support: str
     label: str = ""
+    planner: tuple[tuple[str, object], ...] = ()
 
 
 def wall_variants(config: PlannerConfig) -> dict[str, WallVariant]:
@@ -91,6 +100,15 @@ def wall_variants(config: PlannerConfig) -> dict[str, WallVariant]:
     out[f"support-{other}"] = WallVariant(
         WALL_FILTERS, other, f"the paper's filter, {other} support"
     )
+    # the stone order of the tower method broad-filter, or back to Algorithm 3's
+    if config.stone_order == "random":
+        out["broad-first"] = WallVariant(
+            WALL_FILTERS, d, "the broadest stones tried first", (("stone_order", "broad-first"),)
+        )
+    else:
+        out["random-order"] = WallVariant(
+            WALL_FILTERS, d, "stones tried in random order", (("stone_order", "random"),)
+        )
     return out
 
 
@@ -187,6 +205,7 @@ class WallAblation:
         config = self.config
         if v.support != config.support.method:
             config = replace(config, support=replace(config.support, method=v.support))
+        config = replace(config, **dict(v.planner))
         return WallJob(
             name,
             index,
@@ -209,26 +228,21 @@ class WallAblation:
 
 def read_wall_rows(path: Path) -> list[dict]:
     """The rows of a ``walls.csv`` (typed); an empty list when there is no file."""
-    if not path.exists():
-        return []
-    rows = []
-    try:
-        reader = csv.DictReader(io.StringIO(path.read_text(encoding="utf-8")))
-        if reader.fieldnames is None or set(CSV_FIELDS) - set(reader.fieldnames):
-            raise DrystackError(f"{path}: not a walls.csv (its columns are {reader.fieldnames})")
-        for r in reader:
-            row: dict = {k: r[k] for k in CSV_FIELDS}
-            for k in INT_FIELDS:
-                row[k] = int(row[k])
-            for k in ("max_displacement_mm", "seconds"):
-                row[k] = float(row[k])
-            row["shake_failure_s"] = float(r["shake_failure_s"]) if r["shake_failure_s"] else ""
-            if (row["shake_failure_s"] == "") != bool(row["shake_survived"]):
-                raise ValueError("shake_failure_s is set exactly when the shake was not survived")
-            rows.append(row)
-    except (ValueError, TypeError, UnicodeDecodeError, csv.Error) as e:
-        raise DrystackError(f"{path}: a row of walls.csv is malformed ({e})") from None
+    convert = {k: int for k in INT_FIELDS} | {"max_displacement_mm": float, "seconds": float}
+    rows = read_csv_rows(
+        path, "walls.csv", CSV_FIELDS, convert | {"shake_failure_s": _optional_float}
+    )
+    for row in rows:
+        if (row["shake_failure_s"] == "") != bool(row["shake_survived"]):
+            raise DrystackError(
+                f"{path}: a row of walls.csv is malformed (wall {row['wall']} of "
+                f"{row['variant']}: a shake failure time exactly when the shake was not survived)"
+            )
     return rows
+
+
+def _optional_float(text: str) -> float | str:
+    return float(text) if text else ""
 
 
 def wanted_rows(rows: list[dict], names: list[str], walls: int) -> list[dict]:
@@ -240,13 +254,12 @@ def wanted_rows(rows: list[dict], names: list[str], walls: int) -> list[dict]:
 def write_wall_rows(path: Path, rows: list[dict], order: list[str]) -> Path:
     """Write ``walls.csv`` atomically, rows in variant order, then by wall."""
     rank = {n: i for i, n in enumerate(order)}
-    rows = sorted(rows, key=lambda r: (rank.get(r["variant"], len(rank)), r["variant"], r["wall"]))
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=CSV_FIELDS, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: r[k] for k in CSV_FIELDS})
-    return atomic_write_text(path, buf.getvalue())
+    return write_csv_rows(
+        path,
+        rows,
+        CSV_FIELDS,
+        lambda r: (rank.get(r["variant"], len(rank)), r["variant"], r["wall"]),
+    )
 
 
 def run_wall_ablation(
@@ -263,26 +276,18 @@ def run_wall_ablation(
     check_run_folder(out, experiment, "walls.csv")
     csv_path = out / "walls.csv"
     rows = read_wall_rows(csv_path)
-    done = {(r["variant"], r["wall"]) for r in rows}
     order = list(experiment.variants())
     # wall by wall across the variants, so that a run cut short has as many of each
-    jobs = [experiment.job(n, i) for i in range(walls) for n in names if (n, i) not in done]
-    total = len(names) * walls
-    finished = total - len(jobs)
-    if progress is not None:
-        progress(finished, total, None)
-
-    def keep(row: dict) -> None:
-        nonlocal finished
-        rows.append(row)
-        write_wall_rows(csv_path, rows, order)
-        finished += 1
-        if progress is not None:
-            progress(finished, total, row)
-
-    if isinstance(executor, int):
-        executor = Executor(workers=executor)
-    executor.map(run_wall, jobs, keep)
+    run_missing(
+        rows,
+        [(n, i) for i in range(walls) for n in names],
+        lambda r: (r["variant"], r["wall"]),
+        experiment.job,
+        run_wall,
+        lambda rows: write_wall_rows(csv_path, rows, order),
+        executor,
+        progress,
+    )
     return wanted_rows(rows, names, walls)
 
 
@@ -310,17 +315,12 @@ def summarise_walls(rows: list[dict], order: list[str]) -> list[WallSummary]:
         mine = [r for r in rows if r["variant"] == name]
         if not mine:
             continue
-        h = np.array([r["stones"] for r in mine], dtype=float)
-        ci = (
-            t_quantile_975(len(h) - 1) * float(h.std(ddof=1)) / math.sqrt(len(h))
-            if len(h) > 1
-            else math.nan
-        )
+        mean, _, ci = mean_ci95(r["stones"] for r in mine)
         out.append(
             WallSummary(
                 name,
                 len(mine),
-                float(h.mean()),
+                mean,
                 ci,
                 float(np.mean([r["planned"] for r in mine])),
                 sum(r["complete"] for r in mine),
@@ -342,10 +342,10 @@ def wall_ablation_markdown(rows: list[dict], table: dict[str, WallVariant], note
     lines = [
         "# Ablation of the paper's wall filter",
         "",
-        "| variant | filters, in order | support | walls | mean stones that stood | 95 % CI | "
-        "minus the paper's filter (paired) | 95 % CI | planned | complete | verified | "
+        "| variant | filters, in order | support | planner | walls | mean stones that stood | "
+        "95 % CI | minus the paper's filter (paired) | 95 % CI | planned | complete | verified | "
         "survived the shake |",
-        "|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
+        "|---|---|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|",
     ]
     for s in summarise_walls(rows, list(table)):
         v = table[s.variant]
@@ -361,7 +361,8 @@ def wall_ablation_markdown(rows: list[dict], table: dict[str, WallVariant], note
             else f"{s.mean_stones - s.ci95:.2f} - {s.mean_stones + s.ci95:.2f}"
         )
         lines.append(
-            f"| {s.variant} | {', '.join(v.filters) or '(none)'} | {v.support} | {s.walls} | "
+            f"| {s.variant} | {', '.join(v.filters) or '(none)'} | {v.support} | "
+            f"{planner_label(v.planner)} | {s.walls} | "
             f"{s.mean_stones:.2f} | {band} | {diff} | {ci} | {s.mean_planned:.2f} | "
             f"{s.complete}/{s.walls} | "
             f"{s.verified}/{s.walls} | {s.shake_survived}/{s.walls} |"
