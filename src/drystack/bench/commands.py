@@ -559,7 +559,7 @@ def _command(args, head: str = "drystack bench towers", selection: str | None = 
         parts.append(f"--executor {args.executor}")
     if args.address:
         parts.append(f"--address {args.address}")
-    if args.weights and tuning:
+    if tuning and args.weights:
         parts.append(f"--weights {args.weights}")
     parts.append(f"--out {args.out}")
     return " ".join(parts)
@@ -575,7 +575,9 @@ def _note(args, rows) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def _tower_options(p: argparse.ArgumentParser) -> None:
+def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
+    """The tower planner's options; ``weights``: also the weighted cost's (not the
+    ablation's, whose variants are all the paper's filter)."""
     from drystack.stones import STONE_ORDERS
     from drystack.support import SUPPORT_METHODS, SupportConfig
 
@@ -629,11 +631,12 @@ def _tower_options(p: argparse.ArgumentParser) -> None:
         help="commit check: the tower must also stand S seconds in a world rebuilt from the "
         "stones' state, as the next stone's candidates see it (default 0: off)",
     )
-    p.add_argument(
-        "--weights",
-        metavar="FILE",
-        help="tuned weights of the weighted cost (weighted_weights.json)",
-    )
+    if weights:
+        p.add_argument(
+            "--weights",
+            metavar="FILE",
+            help="tuned weights of the weighted cost (weighted_weights.json)",
+        )
 
 
 def register(subparsers, bench_subparsers) -> None:
@@ -719,7 +722,7 @@ def register(subparsers, bench_subparsers) -> None:
     add_stone_source(ab)
     ab.add_argument("--variants", default="all", help="all, or a comma-separated list")
     ab.add_argument("--towers", type=positive_int, default=60, help="towers per variant")
-    _tower_options(ab)
+    _tower_options(ab, weights=False)
     ab.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
     ab.add_argument("--executor", choices=("local", "ray"), default="local")
     ab.add_argument("--address", metavar="ADDR", help="a running Ray cluster")
