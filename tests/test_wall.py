@@ -512,17 +512,24 @@ def test_stones_reserved_for_the_top_course_are_broad_flat_ones_not_tried_below(
 def test_broad_first_walls_try_the_broadest_stones_first_still_by_fit(shale_stones):
     from dataclasses import replace
 
-    broad = sorted(shale_stones, key=lambda s: -s.footprint_m2)
+    from drystack.planner import fit_bin
+
+    broad = sorted(shale_stones, key=lambda s: -s.footprint_m2)[:4]
     config = replace(CONFIG, max_trials=4, stone_order="broad-first")
-    for level, expect in ((False, [s.id for s in broad[:4]]), (True, None)):
-        plan = plan_wall(
-            shale_stones, WALL, _RefuseAll(), replace(config, level_courses=level), seed=4
-        )
-        tried = [t["stone"] for t in plan.metrics["placements"][0]["trials"]]
-        if expect is not None:
-            assert tried == expect  # unlevelled: exactly the four broadest, broadest first
-        else:  # levelled: the same four, sorted by their fit to the course line
-            assert sorted(tried) == sorted(s.id for s in broad[:4])
+    unlevelled = plan_wall(
+        shale_stones, WALL, _RefuseAll(), replace(config, level_courses=False), seed=4
+    )
+    first = unlevelled.metrics["placements"][0]
+    assert [t["stone"] for t in first["trials"]] == [s.id for s in broad]  # broadest first
+    levelled = plan_wall(shale_stones, WALL, _RefuseAll(), config, seed=4)
+    first = levelled.metrics["placements"][0]
+    # the same four stones, sorted by their fit to the course line (stable: broadest first
+    # among equal fits)
+    fit = sorted(
+        broad, key=lambda s: fit_bin(s, first["need_m"], config.fit_bin_m, first["span_m"])
+    )
+    assert [t["stone"] for t in first["trials"]] == [s.id for s in fit]
+    assert [s.id for s in fit] != [s.id for s in broad]  # the fit does reorder them here
     assert config.to_json()["stone_order"] == "broad-first"
     assert "stone_order" not in CONFIG.to_json()
     with pytest.raises(ValueError, match="unknown stone order"):

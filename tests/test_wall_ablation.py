@@ -136,14 +136,26 @@ def test_walls_csv_round_trip_and_the_paired_difference(tmp_path):
     md = wall_ablation_markdown(rows, wall_variants(PlannerConfig()))
     paper = "| paper | inward, thrust, area, height, interlock | geometric | as the experiment |"
     assert paper + " 2 | 3.50 |" in md
+    header, rule = md.splitlines()[2:4]
+    assert header.count("|") == rule.count("|") == 14  # 13 columns
+    broad = wall_ablation_markdown(
+        [{**r, "variant": "broad-first"} for r in rows[:2]], wall_variants(PlannerConfig())
+    )
+    assert "| broad-first | inward, thrust, area, height, interlock | geometric | " in broad
+    assert "| stone_order broad-first | 2 |" in broad
     assert "| -1.50 |" in md and "| 0/2 | 2/2 | 1/2 |" in md
     (tmp_path / "bad.csv").write_text("variant,wall\npaper,0\n")
     with pytest.raises(DrystackError, match="not a walls.csv"):
         read_wall_rows(tmp_path / "bad.csv")
     text = path.read_text()
-    for broken in (text.replace("paper,1,", "paper,x,"), text.replace(",2.25,", ",,")):
+    shake = "shake_failure_s must be set exactly when shake_survived is 0"
+    for broken, why in (
+        (text.replace("paper,1,", "paper,x,"), "invalid literal"),
+        (text.replace(",2.25,", ",,"), shake),  # a shake failed, no time
+        (text.replace(",1,,100,", ",1,3.5,100,", 1), shake),  # a shake survived, a time
+    ):
         (tmp_path / "bad.csv").write_text(broken)
-        with pytest.raises(DrystackError, match="a row of walls.csv is malformed"):
+        with pytest.raises(DrystackError, match=f"a row of walls.csv is malformed.*{why}"):
             read_wall_rows(tmp_path / "bad.csv")
 
 

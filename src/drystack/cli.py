@@ -667,7 +667,8 @@ def build_parser() -> argparse.ArgumentParser:
         choices=STONE_ORDERS,
         default=planner.stone_order,
         help="the stones a placement tries: drawn at random (Algorithm 3) or the broadest "
-        f"first, each still sorted by its fit to the course line (default {planner.stone_order})",
+        f"first, with --level on still sorted by their fit to the course line (default "
+        f"{planner.stone_order})",
     )
     wall.add_argument(
         "--max-commits",

@@ -92,7 +92,8 @@ class PlannerConfig:
     With ``level_courses`` (beyond the paper; a mason lays a course to a line), each course has
     a line: the mean top of its corner stones placed so far (for its first corner, the bed under
     it plus the median thickness of the remaining stones). A placement still draws its
-    ``max_trials`` stones at random (line 3 of Algorithm 3) but tries them in order of how
+    ``max_trials`` stones at random (line 3 of Algorithm 3; unless ``stone_order`` is
+    ``broad-first``) but tries them in order of how
     nearly their thickness (smallest extent) fills the bed under the placement's region (the
     highest point of the courses below within ``bed_margin_m`` of it along the wall) up to that
     line, a middle stone aiming ``fit_bin_m`` below it (Filter 4 wants middles lower than the
@@ -596,7 +597,8 @@ class WallPlanner:
             course_line_m=line,
             min_bed_m2=self.config.min_bed_m2 if 0 < course < self.wall.courses - 1 else None,
         )
-        # Line 3 of Algorithm 3: a random stone; each stone is tried at most once per placement.
+        # Line 3 of Algorithm 3: a random stone (or, broad-first, the broadest); each stone is
+        # tried at most once per placement.
         pool = self.remaining
         if self.reserved and course < self.wall.courses - 1:
             pool = [s for s in self.remaining if s.id not in self.reserved] or self.remaining
@@ -611,7 +613,7 @@ class WallPlanner:
             if self.wall.joint_m is not None and gap is not None and self.wall.closes(gap):
                 # the stone that closes the course: it should also fill the gap's length
                 span = gap[1] - gap[0] - 2 * self.wall.joint_m
-            # stable: stones that fit equally well stay in random order
+            # stable: stones that fit equally well stay in random (or broadest-first) order
             order.sort(key=lambda s: fit_bin(s, need, bin_m, span))
             record.line_m, record.need_m, record.span_m = line, need, span
             if span is not None:

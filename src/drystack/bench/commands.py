@@ -270,22 +270,7 @@ def cmd_bench_ablation(args) -> int:
     names = _variant_names(args.variants, table)
     experiment = AblationExperiment(tuple(load_stones(args)), args.seed, tower, config)
     out = Path(args.out)
-    command = " ".join(
-        [
-            "drystack bench ablation",
-            f"--variants {args.variants}",
-            f"--towers {args.towers}",
-            f"--stones {args.stones}"
-            if args.stones
-            else f"--generate {args.generate or 'shale:23'}",
-            f"--seed {args.seed} --max-stones {args.max_stones} --footprint {args.footprint:g}",
-            f"--orientations {args.orientations} --max-trials {args.max_trials}",
-            f"--dynamics {args.dynamics} --support {args.support} --workers {args.workers}",
-            f"--fresh-stand {args.fresh_stand:g} --stone-order {args.stone_order}",
-            f"--verify-commit {args.verify_commit:g}",
-            f"--out {args.out}",
-        ]
-    )
+    command = _command(args, "drystack bench ablation", f"--variants {args.variants}")
 
     def note(rows):
         return (
@@ -739,7 +724,8 @@ def register(subparsers, bench_subparsers) -> None:
         help="the paper's wall filter with each filter removed, reordered, other support",
         description=(
             "Plan WALLS walls per variant of the paper's wall filter (each of Filters 1-5 "
-            "removed, the five reversed, no filter, the other support polygon), wall i of every "
+            "removed, the five reversed, no filter, the other support polygon, the broadest stones "
+            "tried first), wall i of every "
             "variant from the same seed; verify and shake each, and write walls.csv, "
             "wall-ablation.md and wall-ablation.png to --out. An interrupted run resumes: run "
             "the same command again. Default stones: --generate shale:24 (the demo's)."

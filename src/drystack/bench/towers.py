@@ -163,9 +163,8 @@ def read_csv_rows(
 ) -> list[dict]:
     """The rows of a results CSV of ``kind`` (e.g. ``towers.csv``; ``fields`` its columns,
     ``convert`` the typed ones by column; the others stay strings); an empty list when there
-    is no file. A file of other
-    columns or a malformed row is a one-line :class:`DrystackError`, as is a row that a
-    converter refuses with ``ValueError``."""
+    is no file. A file without those columns, or a row that is short or that a converter
+    refuses (``ValueError``, ``TypeError``), is a one-line :class:`DrystackError`."""
     if not path.exists():
         return []
     fields = tuple(fields)

@@ -78,7 +78,8 @@ MIN_COURSE_STONES = 3
 
 @dataclass(frozen=True)
 class WallVariant:
-    """The wall filters applied, in order, and the support polygon's method."""
+    """The wall filters applied, in order, the support polygon's method, and the planner
+    settings the variant changes (``planner``: (field of PlannerConfig, value) pairs)."""
 
     filters: tuple[str, ...]
     support: str
@@ -88,7 +89,8 @@ class WallVariant:
 
 def wall_variants(config: PlannerConfig) -> dict[str, WallVariant]:
     """The variants by name, the paper's filter first; the support variant is the method the
-    planner's ``config`` does not use."""
+    planner's ``config`` does not use, and the stone-order variant the order it does not use
+    (``broad-first``, or ``random-order`` where ``config`` tries the broadest first)."""
     d = config.support.method
     other = "geometric" if d == "contacts" else "contacts"
     out = {"paper": WallVariant(WALL_FILTERS, d, "the paper's filter (Filters 1-5)")}
@@ -236,7 +238,7 @@ def read_wall_rows(path: Path) -> list[dict]:
         if (row["shake_failure_s"] == "") != bool(row["shake_survived"]):
             raise DrystackError(
                 f"{path}: a row of walls.csv is malformed (wall {row['wall']} of "
-                f"{row['variant']}: a shake failure time exactly when the shake was not survived)"
+                f"{row['variant']}: shake_failure_s must be set exactly when shake_survived is 0)"
             )
     return rows
 
