@@ -1,6 +1,7 @@
 """The wall planner end to end, on a short one-course wall (a few seconds per plan)."""
 
 import json
+from types import SimpleNamespace
 
 import numpy as np
 import pytest
@@ -410,6 +411,49 @@ def test_the_rebuilt_check_keeps_a_plan_that_stands_and_not_one_that_falls():
     assert not {"rebuilt_stand_s", "rebuilt_tolerance_m", "min_bed_m2"} & set(
         PlannerConfig().to_json()
     )
+
+
+def test_the_shake_check_keeps_a_post_that_a_mild_shake_leaves_and_not_under_a_strong_one():
+    import trimesh
+
+    from drystack.geometry import Pose
+    from drystack.planner import WallPlanner
+    from drystack.stones import stone_from_mesh
+
+    # a 2 x 2 x 10 cm post on end: it tips once the base's peak acceleration passes about
+    # g w / h = 2 m/s^2 (2 mm at 2 Hz peaks at 0.32 m/s^2, 20 mm at 3.2 m/s^2)
+    post = stone_from_mesh(trimesh.creation.box([0.02, 0.02, 0.10]), "post")
+    spares = [stone_from_mesh(trimesh.creation.box([0.02, 0.02, 0.10]), "spare")]
+    upright = Pose((0.05, 0.0, 0.05), Pose.from_matrix(post.file_from_stone).quat_xyzw)
+    kept = {}
+    for mm in (2, 20):
+        config = PlannerConfig(shake_commit_m=mm / 1000)
+        planner = WallPlanner([post, *spares], Wall(length_m=0.32, courses=1), config=config)
+        planner.steps = []  # as plan() starts
+        kept[mm] = planner._survives_shake(post, upright, 0)
+    assert kept == {2: True, 20: False}
+    on = PlannerConfig(shake_commit_m=0.002).to_json()
+    assert on["shake_commit_m"] == 0.002 and on["shake_commit_hz"] == 2.0
+    assert not any(k.startswith("shake_commit") for k in PlannerConfig().to_json())
+
+
+def test_a_commit_that_fails_the_shake_check_is_recorded_and_undone(shale_stones, monkeypatch):
+    from dataclasses import replace
+
+    from drystack import planner
+
+    shaken = []
+
+    def fails(plan, **kwargs):
+        shaken.append(len(plan.steps))
+        return SimpleNamespace(failed=True)
+
+    monkeypatch.setattr(planner, "shake", fails)
+    config = replace(CONFIG, max_trials=1, max_commits=2, shake_commit_m=0.002)
+    plan = plan_wall(shale_stones, WALL, config=config, seed=4)
+    trials = [t for r in plan.metrics["placements"] for t in r["trials"]]
+    assert not plan.steps and shaken and all(n == 1 for n in shaken)
+    assert any("shake" in t["failed_checks"] for t in trials)
 
 
 class _NoSecondCourse(Policy):

@@ -68,6 +68,7 @@ def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale
         "no-filter",
         "support-contacts",
         "broad-first",
+        "shake-commit",
     ]
     assert table["no-area"].filters == ("inward", "thrust", "height", "interlock")
     assert (
@@ -84,6 +85,11 @@ def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale
     assert "broad-first" not in broad and broad["random-order"].planner == (
         ("stone_order", "random"),
     )
+    assert wall_variants(PlannerConfig(), 0.005, 3.0)["shake-commit"].planner == (
+        ("shake_commit_m", 0.005),
+        ("shake_commit_hz", 3.0),
+    )
+    assert "shake-commit" not in wall_variants(PlannerConfig(shake_commit_m=0.002))
     exp = WallAblation(tuple(shale_stones), seed=5, wall=WALL, config=CONFIG)
     jobs = {n: [exp.job(n, i) for i in range(2)] for n in table}
     assert len({js[0].seed for js in jobs.values()}) == 1  # wall 0: one seed for every variant
@@ -92,8 +98,12 @@ def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale
         assert js[0].filters == table[name].filters
         expect = "contacts" if name == "support-contacts" else CONFIG.support.method
         order = "broad-first" if name == "broad-first" else "random"
+        shaken = 0.002 if name == "shake-commit" else 0.0  # the experiment's shake
         assert js[0].config == replace(
-            CONFIG, support=replace(CONFIG.support, method=expect), stone_order=order
+            CONFIG,
+            support=replace(CONFIG.support, method=expect),
+            stone_order=order,
+            shake_commit_m=shaken,
         )
     with pytest.raises(DrystackError, match="unknown variant 'no-slope'"):
         exp.job("no-slope", 0)

@@ -306,6 +306,7 @@ def cmd_wall(args) -> int:
         centre_on_bed=args.centre_on_bed,
         min_bed_m2=args.min_bed / 1e4 if args.min_bed > 0 else None,
         rebuilt_stand_s=args.rebuilt_stand,
+        shake_commit_m=args.shake_commit / 1000,
         course_retries=args.course_retries,
         max_bed_tilt_deg=args.max_bed_tilt,
         stone_order=args.stone_order,
@@ -594,6 +595,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="keep a placement only if the plan so far stands S seconds rebuilt from its "
         "poses in a fresh world, as drystack verify rebuilds it "
         f"(default {planner.rebuilt_stand_s:g}; 0: off)",
+    )
+    wall.add_argument(
+        "--shake-commit",
+        type=non_negative_float,
+        default=planner.shake_commit_m * 1000,
+        metavar="MM",
+        help="keep a placement only if the plan so far, rebuilt from its poses, survives the "
+        f"shake test (MM across the wall at {planner.shake_commit_hz:g} Hz for "
+        f"{planner.shake_commit_s:g} s, as drystack verify --shake-mm shakes it; default 0: off)",
     )
     wall.add_argument(
         "--load-test",

@@ -27,7 +27,7 @@ from drystack.policies import WALL_FILTERS, Candidate, PlacementContext, Policy,
 from drystack.stones import Stone, check_stone_order
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Wall, supporters
-from drystack.verify import verify
+from drystack.verify import shake, verify
 
 if TYPE_CHECKING:
     from drystack.parallel import CandidatePool
@@ -78,7 +78,12 @@ class PlannerConfig:
     next course starves. Off by default: with 12 probes, seeds 3-4 of the default wall got
     4 / 4 / 4 / 0 and 4 / 3 / 1 / 1 stones per course against 5 / 4 / 4 / 0 and 5 / 3 / 1 / 0
     without. Failed commit checks are recorded per trial under ``failed_checks`` (``stand``,
-    ``tilt``, ``load``, ``fresh``, ``drift``, ``bed``).
+    ``tilt``, ``load``, ``fresh``, ``drift``, ``rebuilt``, ``shake``, ``bed``).
+
+    With ``shake_commit_m`` > 0 (beyond the paper; the wall's counterpart of the tower method's
+    verified placements), the plan so far, rebuilt from its poses, must also survive the shake
+    test a finished wall is judged by (:func:`~drystack.verify.shake` across the wall,
+    ``shake_commit_m`` at ``shake_commit_hz`` for ``shake_commit_s``).
 
     ``support`` measures the support polygon of Filters 2-3: geometrically by default
     (``SupportConfig(method="geometric")``, the stone's surface within 1 mm of the structure),
@@ -235,6 +240,10 @@ class PlannerConfig:
     min_bed_m2: float | None = None
     rebuilt_stand_s: float = 0.0
     rebuilt_tolerance_m: float = 0.005
+    shake_commit_m: float = 0.0
+    shake_commit_hz: float = 2.0
+    shake_commit_s: float = 5.0
+    shake_commit_tolerance_m: float = 0.01
     min_course_stones: int = 3
     course_retries: int = 0
     max_bed_tilt_deg: float | None = None
@@ -253,6 +262,9 @@ class PlannerConfig:
             del d["min_bed_m2"]
         if d["rebuilt_stand_s"] == 0:
             del d["rebuilt_stand_s"], d["rebuilt_tolerance_m"]
+        if d["shake_commit_m"] == 0:
+            for k in ("m", "hz", "s", "tolerance_m"):
+                del d[f"shake_commit_{k}"]
         if d["course_retries"] == 0:
             del d["course_retries"], d["min_course_stones"]
         if d["max_bed_tilt_deg"] is None:
@@ -686,7 +698,7 @@ class WallPlanner:
     def _commit(self, stone: Stone, chosen: Candidate, course: int) -> str | None:
         """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
         returns None if kept, else the check it failed (``stand``, ``tilt``, ``load``,
-        ``fresh``, ``drift``, ``rebuilt`` or ``bed``).
+        ``fresh``, ``drift``, ``rebuilt``, ``shake`` or ``bed``).
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -698,7 +710,8 @@ class WallPlanner:
         (:meth:`~drystack.physics.World.stands_rebuilt`). No
         placed stone's CoM (the new one's included) may then lie more than
         ``plan_drift_m`` from its pose in the plan; with ``rebuilt_stand_s`` the plan so far
-        must stand rebuilt from its poses (:meth:`_stands_as_planned`); and with
+        must stand rebuilt from its poses (:meth:`_stands_as_planned`), with
+        ``shake_commit_m`` survive a shake so rebuilt (:meth:`_survives_shake`); and with
         ``bed_probes`` a stone below the top course must bear a probe stone (:func:`bears`, in a
         copy of the world). If unsound, the structure is restored as it was before the
         placement.
@@ -761,6 +774,9 @@ class WallPlanner:
             if failure is None and cfg.rebuilt_stand_s > 0:
                 kept = self._stands_as_planned(stone, chosen.pose.pose, course)
                 failure = None if kept else "rebuilt"
+            if failure is None and cfg.shake_commit_m > 0:
+                kept = self._survives_shake(stone, chosen.pose.pose, course)
+                failure = None if kept else "shake"
             if failure is None and cfg.bed_probes > 0 and course < self.wall.courses - 1:
                 failure = None if self._bears_next_course(stone, body) else "bed"
             if failure is None:
@@ -772,14 +788,34 @@ class WallPlanner:
             world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
             world.remove_state(before)
 
+    def _plan_so_far(self, stone: Stone, pose: Pose, course: int) -> Plan:
+        """The plan of the steps so far and ``stone`` at ``pose``, to rebuild."""
+        steps = [*self.steps, Step(stone=stone.id, pose=pose, course=course)]
+        return Plan(target={}, stones={s.id: s for s in self.stones}, steps=steps, seed=self.seed)
+
     def _stands_as_planned(self, stone: Stone, pose: Pose, course: int) -> bool:
         """Whether the plan so far, with ``stone`` at ``pose``, stands for ``rebuilt_stand_s``
         (no stone more than ``rebuilt_tolerance_m`` off its pose) rebuilt in a fresh world from
         the poses alone: :func:`~drystack.verify.verify` of the plan so far."""
         cfg = self.config
-        steps = [*self.steps, Step(stone=stone.id, pose=pose, course=course)]
-        plan = Plan(target={}, stones={s.id: s for s in self.stones}, steps=steps, seed=self.seed)
+        plan = self._plan_so_far(stone, pose, course)
         return verify(plan, cfg.rebuilt_stand_s, cfg.rebuilt_tolerance_m, cfg.physics).passed
+
+    def _survives_shake(self, stone: Stone, pose: Pose, course: int) -> bool:
+        """Whether the plan so far, with ``stone`` at ``pose``, rebuilt in a fresh world
+        from its poses, survives :func:`~drystack.verify.shake` across the wall
+        (``shake_commit_m`` at ``shake_commit_hz`` for ``shake_commit_s``, no stone more than
+        ``shake_commit_tolerance_m`` off): the shake test of a finished wall, on the wall so far."""
+        cfg = self.config
+        report = shake(
+            self._plan_so_far(stone, pose, course),
+            amplitude_m=cfg.shake_commit_m,
+            frequency_hz=cfg.shake_commit_hz,
+            seconds=cfg.shake_commit_s,
+            tolerance_m=cfg.shake_commit_tolerance_m,
+            physics=cfg.physics,
+        )
+        return not report.failed
 
     def _bears_next_course(self, stone: Stone, body: int) -> bool:
         """Whether a remaining stone of median mass, released ``bed_probes`` times over the top

@@ -351,7 +351,7 @@ def cmd_bench_wall_ablation(args) -> int:
         support=SupportConfig(method=args.support or base.support.method),
         max_trials=args.max_trials or base.max_trials,
     )
-    table = wall_variants(config)
+    table = wall_variants(config, args.shake_mm / 1000, args.shake_hz)
     names = _variant_names(args.variants, table)
     if not args.stones and not args.generate:
         args.generate = "shale:24"  # the demo's stone set

@@ -87,10 +87,14 @@ class WallVariant:
     planner: tuple[tuple[str, object], ...] = ()
 
 
-def wall_variants(config: PlannerConfig) -> dict[str, WallVariant]:
+def wall_variants(
+    config: PlannerConfig, shake_m: float = 0.002, shake_hz: float = 2.0
+) -> dict[str, WallVariant]:
     """The variants by name, the paper's filter first; the support variant is the method the
     planner's ``config`` does not use, and the stone-order variant the order it does not use
-    (``broad-first``, or ``random-order`` where ``config`` tries the broadest first)."""
+    (``broad-first``, or ``random-order`` where ``config`` tries the broadest first). Unless
+    ``config`` already does, ``shake-commit`` keeps a placement only if the wall so far
+    survives the shake the walls are judged by (``shake_m`` at ``shake_hz``)."""
     d = config.support.method
     other = "geometric" if d == "contacts" else "contacts"
     out = {"paper": WallVariant(WALL_FILTERS, d, "the paper's filter (Filters 1-5)")}
@@ -110,6 +114,13 @@ def wall_variants(config: PlannerConfig) -> dict[str, WallVariant]:
     else:
         out["random-order"] = WallVariant(
             WALL_FILTERS, d, "stones tried in random order", (("stone_order", "random"),)
+        )
+    if config.shake_commit_m == 0:
+        out["shake-commit"] = WallVariant(
+            WALL_FILTERS,
+            d,
+            "placements kept only if the wall so far survives the shake",
+            (("shake_commit_m", shake_m), ("shake_commit_hz", shake_hz)),
         )
     return out
 
@@ -197,7 +208,7 @@ class WallAblation:
         }
 
     def variants(self) -> dict[str, WallVariant]:
-        return wall_variants(self.config)
+        return wall_variants(self.config, self.shake_amplitude_m, self.shake_frequency_hz)
 
     def job(self, name: str, index: int) -> WallJob:
         table = self.variants()
