@@ -85,9 +85,11 @@ def test_every_wall_variant_plans_the_same_walls_and_changes_only_its_part(shale
     assert "broad-first" not in broad and broad["random-order"].planner == (
         ("stone_order", "random"),
     )
-    assert wall_variants(PlannerConfig(), 0.005, 3.0)["shake-commit"].planner == (
+    assert wall_variants(PlannerConfig(), 0.005, 3.0, 4.0, 0.02)["shake-commit"].planner == (
         ("shake_commit_m", 0.005),
         ("shake_commit_hz", 3.0),
+        ("shake_commit_s", 4.0),
+        ("shake_commit_tolerance_m", 0.02),
     )
     assert "shake-commit" not in wall_variants(PlannerConfig(shake_commit_m=0.002))
     exp = WallAblation(tuple(shale_stones), seed=5, wall=WALL, config=CONFIG)

@@ -330,7 +330,6 @@ def cmd_bench_wall_ablation(args) -> int:
         read_wall_rows,
         run_wall_ablation,
         summarise_walls,
-        wall_variants,
         wanted_rows,
         write_wall_ablation_reports,
     )
@@ -351,8 +350,6 @@ def cmd_bench_wall_ablation(args) -> int:
         support=SupportConfig(method=args.support or base.support.method),
         max_trials=args.max_trials or base.max_trials,
     )
-    table = wall_variants(config, args.shake_mm / 1000, args.shake_hz)
-    names = _variant_names(args.variants, table)
     if not args.stones and not args.generate:
         args.generate = "shale:24"  # the demo's stone set
     experiment = WallAblation(
@@ -363,6 +360,8 @@ def cmd_bench_wall_ablation(args) -> int:
         shake_amplitude_m=args.shake_mm / 1000,
         shake_frequency_hz=args.shake_hz,
     )
+    table = experiment.variants()
+    names = _variant_names(args.variants, table)
     out = Path(args.out)
     address = f" --address {args.address}" if args.address else ""
     command = (

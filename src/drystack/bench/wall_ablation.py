@@ -88,13 +88,18 @@ class WallVariant:
 
 
 def wall_variants(
-    config: PlannerConfig, shake_m: float = 0.002, shake_hz: float = 2.0
+    config: PlannerConfig,
+    shake_m: float = 0.002,
+    shake_hz: float = 2.0,
+    shake_s: float = 5.0,
+    tolerance_m: float = 0.01,
 ) -> dict[str, WallVariant]:
     """The variants by name, the paper's filter first; the support variant is the method the
     planner's ``config`` does not use, and the stone-order variant the order it does not use
     (``broad-first``, or ``random-order`` where ``config`` tries the broadest first). Unless
     ``config`` already does, ``shake-commit`` keeps a placement only if the wall so far
-    survives the shake the walls are judged by (``shake_m`` at ``shake_hz``)."""
+    survives the shake the walls are judged by (``shake_m`` at ``shake_hz`` for ``shake_s``,
+    no stone more than ``tolerance_m`` off)."""
     d = config.support.method
     other = "geometric" if d == "contacts" else "contacts"
     out = {"paper": WallVariant(WALL_FILTERS, d, "the paper's filter (Filters 1-5)")}
@@ -120,7 +125,12 @@ def wall_variants(
             WALL_FILTERS,
             d,
             "placements kept only if the wall so far survives the shake",
-            (("shake_commit_m", shake_m), ("shake_commit_hz", shake_hz)),
+            (
+                ("shake_commit_m", shake_m),
+                ("shake_commit_hz", shake_hz),
+                ("shake_commit_s", shake_s),
+                ("shake_commit_tolerance_m", tolerance_m),
+            ),
         )
     return out
 
@@ -208,7 +218,13 @@ class WallAblation:
         }
 
     def variants(self) -> dict[str, WallVariant]:
-        return wall_variants(self.config, self.shake_amplitude_m, self.shake_frequency_hz)
+        return wall_variants(
+            self.config,
+            self.shake_amplitude_m,
+            self.shake_frequency_hz,
+            self.shake_seconds,
+            self.verify_tolerance_m,
+        )
 
     def job(self, name: str, index: int) -> WallJob:
         table = self.variants()
