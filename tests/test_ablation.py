@@ -158,7 +158,19 @@ def test_with_the_broad_filter_planner_the_ablation_also_drops_its_planner_parts
     assert exp.job("paper", 0).config == config
 
 
-def test_the_ablation_command_writes_its_table_and_refuses_unknown_variants(tmp_path, capsys):
+def test_the_ablation_command_writes_its_table_and_refuses_unknown_variants(
+    tmp_path, capsys, monkeypatch
+):
+    import drystack.bench.ablation as ablation_module
+
+    written = []
+    write = ablation_module.write_ablation_reports
+
+    def recording(rows, *a, **k):
+        written.append(sorted(r["method"] for r in rows))
+        return write(rows, *a, **k)
+
+    monkeypatch.setattr(ablation_module, "write_ablation_reports", recording)
     out = tmp_path / "ab"
     args = [
         "bench",
@@ -179,6 +191,8 @@ def test_the_ablation_command_writes_its_table_and_refuses_unknown_variants(tmp_
         str(out),
     ]
     assert main(args) == 0
+    # the reports are rewritten after each tower (a killed run leaves them current), then at the end
+    assert written[0] in (["paper"], ["no-slope"]) and written[1:] == [["no-slope", "paper"]] * 2
     md = (out / "ablation.md").read_text()
     assert "| paper |" in md and "| no-slope |" in md and (out / "ablation.png").stat().st_size
     assert main([*args[:-4], "--variants", "no-height", "--out", str(out)]) == 2
@@ -278,3 +292,65 @@ def test_a_stone_that_leaves_the_next_ones_nothing_is_tried_after_the_others(mon
     )
     plan = plan_tower(stones, tower, LookaheadPolicy(), config, seed=5)
     assert plan.steps[0].stone == first and plan.steps[0].trial == 1
+
+
+def test_the_lean_of_a_tower_is_how_far_the_stones_above_a_bed_sit_off_its_centre():
+    from drystack.towers import tower_lean
+
+    # a centred stack does not lean
+    assert tower_lean([[0, 0, 0.01], [0, 0, 0.03]], [1, 1], [[0, 0, 0], [0, 0, 0.02]]) == 0.0
+    # equal stones, the top one 1 cm off in x on a bed centred 5 mm off: the pair's CoM is
+    # 5 mm from the base's bed centre, the top stone 5 mm from its own
+    lean = tower_lean([[0, 0, 0.01], [0.01, 0, 0.03]], [1, 1], [[0, 0, 0], [0.005, 0, 0.02]])
+    assert lean == pytest.approx(0.005)
+    # a heavy top stone pulls the pair's CoM over: 3 kg at 1 cm, 1 kg at 0 -> 7.5 mm
+    lean = tower_lean([[0, 0, 0.01], [0.01, 0, 0.03]], [1, 3], [[0, 0, 0], [0.01, 0, 0.02]])
+    assert lean == pytest.approx(0.0075)
+
+
+def test_broad_lean_ranks_on_the_towers_lean_in_place_of_the_distance():
+    from drystack.policies import LEAN_FILTERS
+
+    policy = tower_policy("broad-lean")
+    assert policy.filters == LEAN_FILTERS and policy.name == "broad-lean"
+    # equal areas and slopes: the lean filter keeps those at or below the mean lean
+    cs = [replace(tcand(), lean_m=v) for v in (0.001, 0.02, 0.002, 0.03)]
+    d = policy.choose(cs, TOWER, RNG)
+    assert d.sizes["X_F2"] == 2 and d.index in (0, 2)
+    stones = [box(f"b{i}") for i in range(3)]
+    plan = plan_tower(stones, Tower(footprint_m=0.0, max_stones=2), policy, CONFIG, seed=1)
+    assert len(plan.steps) == 2  # boxes stack with it
+
+
+def test_broad_robust_takes_the_filtered_pose_whose_tower_moves_least_in_a_shake(monkeypatch):
+    from drystack.policies import RobustTowerFilter
+
+    policy = tower_policy("broad-robust")
+    assert isinstance(policy, RobustTowerFilter) and policy.filters == ("area", "distance", "slope")
+    cs = [replace(tcand(), shake_m=v) for v in (0.004, None, 0.001, 0.003)]
+    d = policy.choose(cs, TOWER, RNG)
+    assert d.index == 2 and d.sizes["shaken"] == 3
+    # none measured: drawn at random from the filtered set
+    assert policy.choose([tcand(), tcand()], TOWER, RNG).index in (0, 1)
+    # in the planner: the survivors (at most policy.candidates) are shaken, the least moved wins
+    import drystack.verify as verify_module
+
+    real = verify_module.shake
+    seen = []
+
+    def shake(plan, *a):
+        report = real(plan, *a)
+        x = plan.steps[-1].pose.position[0]
+        seen.append(x)
+        return replace(report, max_displacement_m=abs(x - 0.004))  # the least: nearest x = 4 mm
+
+    monkeypatch.setattr(verify_module, "shake", shake)
+    stones = [box(f"b{i}") for i in range(3)]
+    tower = Tower(footprint_m=0.02, max_stones=2)
+    plan = plan_tower(stones, tower, policy, replace(CONFIG, max_trials=1), seed=3)
+    first = plan.metrics["placements"][0]["trials"][0]["sizes"]
+    assert 1 <= first["shaken"] <= min(policy.candidates, first["X_F3"])
+    shaken = seen[: 2 * first["shaken"]]  # along and across each
+    x = plan.steps[0].pose.position[0]
+    assert len(set(np.round(shaken, 4))) > 1  # a real choice
+    assert x in shaken and abs(x - 0.004) == min(abs(v - 0.004) for v in shaken)

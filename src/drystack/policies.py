@@ -28,15 +28,19 @@ from drystack.features import Features
 @dataclass(frozen=True)
 class Candidate:
     """A feasible pose with its features, the target's verdict on its top slope, where along
-    the wall the stone then lies (its x-range, m; None where the target has no length), and for
+    the wall the stone then lies (its x-range, m; None where the target has no length), for
     the tower's look-ahead, how many poses the next stones found on it (``future``; -1: the
-    tower did not stand with it; None: not looked ahead)."""
+    tower did not stand with it; None: not looked ahead), and for towers, how far the tower
+    with it leans (``lean_m``, :func:`~drystack.towers.tower_lean`) and how far its stones
+    moved in a small shake (``shake_m``, :class:`RobustTowerFilter`; None: not measured)."""
 
     pose: FeasiblePose
     features: Features
     inward: bool
     x_range_m: tuple[float, float] | None = None
     future: int | None = None
+    lean_m: float | None = None
+    shake_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -210,6 +214,12 @@ TOWER_FILTERS = ("area", "distance", "slope")
 """The paper's tower filters, in its order: support area >= the mean, distance to the previous
 stone <= the mean, top slope <= the mean."""
 
+LEAN_FILTERS = ("area", "lean", "slope")
+"""Beyond the paper: the tower filter of ``broad-lean``, the paper's with its distance filter
+(the distance to the previous stone's CoM, a local measure) replaced by the lean of the whole
+tower with the pose (:func:`~drystack.towers.tower_lean` <= the mean: the stones above every
+bed stay centred over it, the classic condition for a stack to stand)."""
+
 
 class TowerFilter(Policy):
     """The paper's hierarchical filter for towers (Section 4.2.1): "the filter contains contact
@@ -225,16 +235,23 @@ class TowerFilter(Policy):
     name = "proposed"
 
     def __init__(self, filters: tuple[str, ...] = TOWER_FILTERS):
-        unknown = set(filters) - set(TOWER_FILTERS)
+        unknown = set(filters) - {*TOWER_FILTERS, *LEAN_FILTERS}
         if unknown:
             raise ValueError(f"unknown tower filters: {', '.join(sorted(unknown))}")
         self.filters = tuple(filters)
 
     def choose(self, candidates, context, rng):
+        idx, sizes = self.survivors(candidates)
+        if len(idx) == 0:
+            return Decision(None, sizes)
+        return Decision(int(idx[rng.integers(len(idx))]), sizes)
+
+    def survivors(self, candidates: list[Candidate]) -> tuple[np.ndarray, dict[str, int]]:
+        """The indices of the candidates every filter kept, and the size of each set."""
         idx = np.arange(len(candidates))
         sizes = {"X_F": len(idx)}
         if len(idx) == 0:
-            return Decision(None, sizes)
+            return idx, sizes
         f = [c.features for c in candidates]
         for k, name in enumerate(self.filters, start=1):
             # larger is better for each score, so each filter keeps score >= its mean
@@ -242,11 +259,42 @@ class TowerFilter(Policy):
                 score = np.array([f[i].support_area_m2 for i in idx])
             elif name == "distance":
                 score = -np.array([_distance(f[i]) for i in idx])
+            elif name == "lean":
+                score = -np.array([candidates[i].lean_m or 0.0 for i in idx])
             else:
                 score = -np.array([f[i].top_slope_rad for i in idx])
             idx = idx[at_least_mean(score)]
             sizes[f"X_F{k}"] = len(idx)
-        return Decision(int(idx[rng.integers(len(idx))]), sizes)
+        return idx, sizes
+
+
+class RobustTowerFilter(TowerFilter):
+    """Beyond the paper: the paper's tower filter, then of the poses it keeps, the one whose
+    tower stands firmest: the tower planner rebuilds the tower with each of (at most
+    ``candidates`` of) them, shakes its base a little (``amplitude_m`` at ``frequency_hz`` for
+    ``seconds``, along x and along y, :func:`~drystack.verify.shake`) and records how far its
+    stones moved (``Candidate.shake_m``, the larger of the two); the least wins (ties at
+    random). A stack that rocks under a small shake is one the next stone's landing topples,
+    which is what ends tall towers (DESIGN.md, "Towers"). Unmeasured survivors are chosen only
+    when none was measured."""
+
+    name = "broad-robust"
+    candidates = 4
+    amplitude_m = 0.002
+    frequency_hz = 2.0
+    seconds = 2.0
+
+    def choose(self, candidates, context, rng):
+        idx, sizes = self.survivors(candidates)
+        if len(idx) == 0:
+            return Decision(None, sizes)
+        scored = [int(i) for i in idx if candidates[i].shake_m is not None]
+        sizes["shaken"] = len(scored)
+        if not scored:
+            return Decision(int(idx[rng.integers(len(idx))]), sizes)
+        least = min(candidates[i].shake_m for i in scored)
+        best = [i for i in scored if candidates[i].shake_m == least]
+        return Decision(best[int(rng.integers(len(best)))] if len(best) > 1 else best[0], sizes)
 
 
 class LookaheadPolicy(Policy):
@@ -386,10 +434,12 @@ TOWER_METHODS = (
 )
 """The methods of the tower experiment (Fig. 5 and Table 1), in the paper's order."""
 
-EXTRA_TOWER_METHODS = ("broad-filter", "lookahead")
+EXTRA_TOWER_METHODS = ("broad-filter", "broad-lean", "broad-robust", "lookahead")
 """Tower methods beyond the paper, not in the paper's ``all``: ``broad-filter``, the paper's
 tower filter with the planner's broadest stones first and every placement verified as rebuilt
-(:data:`drystack.towers.METHOD_PLANNER`), and ``lookahead`` (:class:`LookaheadPolicy`)."""
+(:data:`drystack.towers.METHOD_PLANNER`); ``broad-lean``, the same planner with the filter
+:data:`LEAN_FILTERS`; ``broad-robust``, the same with :class:`RobustTowerFilter`; and
+``lookahead`` (:class:`LookaheadPolicy`)."""
 
 
 def tower_policy(
@@ -403,8 +453,10 @@ def tower_policy(
         return TowerFilter()
     if method == "lookahead":
         return LookaheadPolicy()
-    if method == "broad-filter":
-        policy = TowerFilter()
+    if method == "broad-robust":
+        return RobustTowerFilter()
+    if method in ("broad-filter", "broad-lean"):
+        policy = TowerFilter(LEAN_FILTERS if method == "broad-lean" else TOWER_FILTERS)
         policy.name = method
         return policy
     if method in COST_TERMS:

@@ -43,6 +43,7 @@ from drystack.policies import (
     LookaheadPolicy,
     PlacementContext,
     Policy,
+    RobustTowerFilter,
     TowerFilter,
 )
 from drystack.stones import Stone, check_stone_order
@@ -145,6 +146,8 @@ class TowerConfig:
 
 METHOD_PLANNER: dict[str, dict] = {
     "broad-filter": {"stone_order": "broad-first", "verify_commit_s": 5.0},
+    "broad-lean": {"stone_order": "broad-first", "verify_commit_s": 5.0},
+    "broad-robust": {"stone_order": "broad-first", "verify_commit_s": 5.0},
 }
 """Planner settings that are part of a tower method (beyond the paper): ``broad-filter`` tries
 the broadest stones first and keeps a stone only if the plan so far verifies (5 s, as the tower
@@ -271,12 +274,14 @@ class TowerPlanner:
         self.progress = progress
         self.pool = pool
         self.rng = np.random.default_rng(self.seed)
+        self._mass = {s.id: s.mass_kg for s in self.stones}
+        self.steps: list[Step] = []  # the plan so far (plan() starts them afresh)
+        self.placed: list[PlacedStone] = []
 
     def plan(self) -> Plan:
         t0 = time.perf_counter()
         self.records: list[dict] = []
-        self.steps: list[Step] = []
-        self.placed: list[PlacedStone] = []
+        self.steps, self.placed = [], []
         with World(self.config.physics) as world:
             self.world = world
             for s in self.stones:  # every body up front, so replays see the same world
@@ -369,7 +374,42 @@ class TowerPlanner:
             support=self.config.support,
             world=world,
         )
-        return Candidate(fp, feats, True)
+        lean = tower_lean(
+            [*(p.com for p in self.placed), feats.com],
+            [*(self._mass[p.stone_id] for p in self.placed), stone.mass_kg],
+            [*(s.features["support_centroid"] for s in self.steps), feats.support_centroid],
+        )
+        return Candidate(fp, feats, True, lean_m=lean)
+
+    def _shake_survivors(self, stone: Stone, candidates: list[Candidate], level: int):
+        """The candidates, with ``shake_m`` measured for (at most ``policy.candidates`` of) those
+        the filter keeps (see :class:`~drystack.policies.RobustTowerFilter`)."""
+        from drystack.verify import shake
+
+        policy = self.policy
+        idx, _ = policy.survivors(candidates)
+        rng = np.random.default_rng(self.rng.integers(2**63))
+        if len(idx) > policy.candidates:
+            idx = np.sort(rng.choice(idx, policy.candidates, replace=False))
+        stones = {s.id: s for s in self.stones}
+        out = list(candidates)
+        for i in idx:
+            step = Step(stone=stone.id, pose=candidates[i].pose.pose, course=level, role="tower")
+            plan = Plan(self.tower.to_json(), stones, [*self.steps, step], 0)
+            moved = max(
+                shake(
+                    plan,
+                    policy.amplitude_m,
+                    policy.frequency_hz,
+                    policy.seconds,
+                    direction,
+                    self.config.verify_tolerance_m,
+                    self.config.physics,
+                ).max_displacement_m
+                for direction in ("across", "along")
+            )
+            out[i] = replace(candidates[i], shake_m=moved)
+        return out
 
     def _look_ahead(self, stone: Stone, candidates: list[Candidate], level: int):
         """The candidates, those looked at scored (``future``; see :class:`LookaheadConfig`)."""
@@ -452,6 +492,8 @@ class TowerPlanner:
             ]
             if lookahead:
                 candidates = self._look_ahead(stone, candidates, level)
+            if isinstance(self.policy, RobustTowerFilter):
+                candidates = self._shake_survivors(stone, candidates, level)
             decision = self.policy.choose(candidates, context, self.rng)
             trace = {
                 "stone": stone.id,
@@ -558,6 +600,21 @@ class TowerPlanner:
             pool.pop(decision.index)
             decision = self.policy.choose(pool, context, self.rng)
         return False
+
+
+def tower_lean(coms, masses, centroids) -> float:
+    """How far a tower leans, m: over its stones k (bottom first), the largest horizontal
+    distance from the CoM of stone k and all above it to the centroid of stone k's support
+    patch (:attr:`~drystack.features.Features.support_centroid`). A stack stands while each
+    such CoM is over its bed; the smaller this is, the farther every bed is from tipping.
+
+    Args:
+        coms: (n, 3) the stones' CoMs, m; masses: (n,) kg; centroids: (n, 3) m.
+    """
+    c = np.asarray(coms, dtype=float)[:, :2]
+    m = np.asarray(masses, dtype=float)
+    above = np.cumsum((m[:, None] * c)[::-1], axis=0)[::-1] / np.cumsum(m[::-1])[::-1, None]
+    return float(np.max(np.linalg.norm(above - np.asarray(centroids, dtype=float)[:, :2], axis=1)))
 
 
 def placed_stone(world: World, body: int, level: int) -> PlacedStone:

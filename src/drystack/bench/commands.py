@@ -449,15 +449,25 @@ def cmd_bench_wall_ablation(args) -> int:
 
 def _run_towers(experiment, methods, towers: int, out: Path, executor, write_reports) -> list:
     """Run (or resume) an experiment's towers with a progress bar (a line per tower when the
-    output is not a terminal); interrupted, the reports are written from the towers kept."""
+    output is not a terminal). The reports are rewritten after every tower, from the towers of
+    ``methods`` kept so far, so that a run killed (not only interrupted) leaves them current."""
     from drystack.bench.towers import read_rows, run_experiment
     from drystack.cli import err_console, progress_bar
+
+    wanted = set(methods)
+
+    def kept() -> list[dict]:
+        rows = read_rows(out / "towers.csv")
+        return [r for r in rows if r["method"] in wanted and r["tower"] < towers]
 
     with progress_bar("towers", len(methods) * towers) as update:
 
         def progress(done, total, row):
             update(done, total)
-            if row is not None and not err_console.is_terminal:
+            if row is None:
+                return
+            write_reports(kept())
+            if not err_console.is_terminal:
                 err_console.print(
                     f"[{done}/{total}] {row['method']} tower {row['tower']}: {row['stones']} stones "
                     f"({row['stop_reason']}, {row['seconds']:.0f} s)",
@@ -469,7 +479,7 @@ def _run_towers(experiment, methods, towers: int, out: Path, executor, write_rep
         try:
             return run_experiment(experiment, methods, towers, out, executor, progress)
         except KeyboardInterrupt:
-            rows = read_rows(out / "towers.csv")
+            rows = kept()
             write_reports(rows)
             err_console.print(
                 f"interrupted: {len(rows)} towers kept in {out / 'towers.csv'}; run the same command to resume"

@@ -68,6 +68,8 @@ LABELS = {
     "weighted": "weighted cost",
     "proposed": "proposed (filter)",
     "broad-filter": "broad-first filter (beyond the paper)",
+    "broad-lean": "broad-first, lean filter (beyond the paper)",
+    "broad-robust": "broad-first filter, firmest in a shake (beyond the paper)",
     "lookahead": "look-ahead (beyond the paper)",
 }
 
@@ -302,6 +304,12 @@ def table1_markdown(rows: list[dict], note: str = "") -> str:
             ("broad-filter", "weighted"),
             ("broad-filter", "random"),
             ("broad-filter", "proposed"),
+            ("broad-lean", "weighted"),
+            ("broad-lean", "random"),
+            ("broad-lean", "broad-filter"),
+            ("broad-robust", "weighted"),
+            ("broad-robust", "random"),
+            ("broad-robust", "broad-filter"),
             ("lookahead", "weighted"),
             ("lookahead", "random"),
             ("lookahead", "proposed"),
