@@ -275,8 +275,8 @@ class RobustTowerFilter(TowerFilter):
     ``seconds``, along x and along y, :func:`~drystack.verify.shake`) and records how far its
     stones moved (``Candidate.shake_m``, the larger of the two); the least wins (ties at
     random). A stack that rocks under a small shake is one the next stone's landing topples,
-    which is what ends tall towers (DESIGN.md, "Towers"). Unmeasured survivors are chosen only
-    when none was measured."""
+    which is what ends tall block towers (README, "What ends block towers"). Unmeasured
+    survivors are chosen only when none was measured."""
 
     name = "broad-robust"
     candidates = 4
