@@ -31,8 +31,9 @@ class Candidate:
     the wall the stone then lies (its x-range, m; None where the target has no length), for
     the tower's look-ahead, how many poses the next stones found on it (``future``; -1: the
     tower did not stand with it; None: not looked ahead), and for towers, how far the tower
-    with it leans (``lean_m``, :func:`~drystack.towers.tower_lean`) and how far its stones
-    moved in a small shake (``shake_m``, :class:`RobustTowerFilter`; None: not measured)."""
+    with it leans (``lean_m``, :func:`~drystack.towers.tower_lean`, measured where the policy
+    filters on it) and how far its stones moved in a small shake (``shake_m``,
+    :class:`RobustTowerFilter`); None: not measured."""
 
     pose: FeasiblePose
     features: Features

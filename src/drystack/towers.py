@@ -374,6 +374,8 @@ class TowerPlanner:
             support=self.config.support,
             world=world,
         )
+        if "lean" not in getattr(self.policy, "filters", ()):
+            return Candidate(fp, feats, True)
         lean = tower_lean(
             [*(p.com for p in self.placed), feats.com],
             [*(self._mass[p.stone_id] for p in self.placed), stone.mass_kg],
