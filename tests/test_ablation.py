@@ -308,7 +308,8 @@ def test_the_lean_of_a_tower_is_how_far_the_stones_above_a_bed_sit_off_its_centr
     assert lean == pytest.approx(0.0075)
 
 
-def test_broad_lean_ranks_on_the_towers_lean_in_place_of_the_distance():
+def test_broad_lean_ranks_on_the_towers_lean_in_place_of_the_distance(monkeypatch):
+    import drystack.towers as towers_module
     from drystack.policies import LEAN_FILTERS
 
     policy = tower_policy("broad-lean")
@@ -317,9 +318,19 @@ def test_broad_lean_ranks_on_the_towers_lean_in_place_of_the_distance():
     cs = [replace(tcand(), lean_m=v) for v in (0.001, 0.02, 0.002, 0.03)]
     d = policy.choose(cs, TOWER, RNG)
     assert d.sizes["X_F2"] == 2 and d.index in (0, 2)
+    # the planner measures the lean of every candidate for it, and for no other method
+    calls = []
+    real = towers_module.tower_lean
+    monkeypatch.setattr(towers_module, "tower_lean", lambda *a: calls.append(a) or real(*a))
     stones = [box(f"b{i}") for i in range(3)]
-    plan = plan_tower(stones, Tower(footprint_m=0.0, max_stones=2), policy, CONFIG, seed=1)
+    tower = Tower(footprint_m=0.0, max_stones=2)
+    plan = plan_tower(stones, tower, policy, CONFIG, seed=1)
     assert len(plan.steps) == 2  # boxes stack with it
+    in_target = sum(t["in_target"] for p in plan.metrics["placements"] for t in p["trials"])
+    assert len(calls) == in_target > 0 and len(calls[-1][0]) == 2  # the second stone: 2 in all
+    calls.clear()
+    plan_tower(stones, tower, tower_policy("broad-filter"), CONFIG, seed=1)
+    assert not calls
 
 
 def test_broad_robust_takes_the_filtered_pose_whose_tower_moves_least_in_a_shake(monkeypatch):
