@@ -46,3 +46,17 @@ def test_bench_towers_rejects_an_unknown_method(tmp_path, capsys):
     assert main(["bench", "towers", "--methods", "random,best", "--out", str(tmp_path)]) == 2
     err = capsys.readouterr().err
     assert "unknown method 'best'" in err and "proposed" in err
+
+
+def test_the_release_clearance_reaches_the_planner_and_the_recorded_command():
+    from drystack.bench.commands import _command, _tower_setup
+    from drystack.cli import build_parser
+    from drystack.feasible import FeasibleConfig
+
+    parse = build_parser().parse_args
+    default = parse(["bench", "towers", "--out", "x"])
+    assert _tower_setup(default)[1].feasible.clearance_m == FeasibleConfig().clearance_m
+    low = parse(["bench", "towers", "--clearance-mm", "0.5", "--out", "x"])
+    assert _tower_setup(low)[1].feasible.clearance_m == 0.0005
+    assert "--clearance-mm 0.5 " in _command(low) and "--clearance-mm 3 " in _command(default)
+    assert parse(["tower", "--clearance-mm", "2", "--out", "x"]).clearance_mm == 2.0

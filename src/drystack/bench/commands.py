@@ -45,7 +45,10 @@ def _tower_setup(args):
     config = replace(
         base,
         feasible=replace(
-            base.feasible, orientations_per_position=args.orientations, dynamics=args.dynamics
+            base.feasible,
+            orientations_per_position=args.orientations,
+            dynamics=args.dynamics,
+            clearance_m=args.clearance_mm / 1000.0,
         ),
         max_trials=args.max_trials,
         support=SupportConfig(method=args.support),
@@ -536,6 +539,7 @@ def _command(args, head: str = "drystack bench towers", selection: str | None = 
         f"--max-stones {args.max_stones}",
         f"--footprint {args.footprint:g}",
         f"--orientations {args.orientations}",
+        f"--clearance-mm {args.clearance_mm:g}",
         f"--max-trials {args.max_trials}",
         f"--dynamics {args.dynamics}",
         f"--support {args.support}",
@@ -572,6 +576,7 @@ def _note(args, rows) -> str:
 def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
     """The tower planner's options; ``weights``: also the weighted cost's (not the
     ablation's, whose variants are all the paper's filter)."""
+    from drystack.feasible import FeasibleConfig
     from drystack.stones import STONE_ORDERS
     from drystack.support import SUPPORT_METHODS, SupportConfig
 
@@ -587,6 +592,13 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
     )
     p.add_argument(
         "--orientations", type=positive_int, default=6, help="orientations per release position"
+    )
+    p.add_argument(
+        "--clearance-mm",
+        type=positive_float,
+        default=FeasibleConfig().clearance_m * 1000.0,
+        help="height above the structure at which each candidate is released, mm (default "
+        f"{FeasibleConfig().clearance_m * 1000.0:g})",
     )
     p.add_argument("--max-trials", type=positive_int, default=5, help="stones tried per placement")
     p.add_argument(
