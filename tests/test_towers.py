@@ -251,3 +251,57 @@ def test_fig5_is_a_png(tmp_path):
     path = fig5_png(rows, tmp_path / "fig5.png")
     with Image.open(path) as im:
         assert im.format == "PNG" and im.size[0] > 800 and im.size[1] > 300
+
+
+def test_the_engine_rate_scales_the_step_counts_so_that_durations_stay():
+    base = TowerConfig()
+    fast = base.at_rate(480.0)
+    assert fast.physics.timestep_s == pytest.approx(1 / 480)
+    for name in FeasibleConfig.STEP_FIELDS:
+        before = getattr(base.feasible, name) * base.physics.timestep_s
+        assert getattr(fast.feasible, name) * fast.physics.timestep_s == pytest.approx(before)
+    assert base.at_rate(240.0) == base
+    assert FeasibleConfig(hold_steps=0).at_rate(2.0).hold_steps == 0  # off stays off
+    assert FeasibleConfig(settle_run_steps=1).at_rate(0.25).settle_run_steps == 1
+    with pytest.raises(ValueError):
+        base.at_rate(0.0)
+
+
+def test_a_tower_is_planned_and_its_height_measured_at_the_engine_rate_asked(
+    shale_stones, monkeypatch
+):
+    import drystack.verify as verify_module
+    from drystack.bench.towers import run_tower
+    from drystack.physics import PhysicsConfig, World
+
+    rates, real_verify = [], verify_module.verify
+
+    def spy(plan, seconds=5.0, tolerance_m=0.01, physics=PhysicsConfig()):
+        rates.append(physics.timestep_s)
+        return real_verify(plan, seconds, tolerance_m, physics)
+
+    worlds, real_init = [], World.__init__
+
+    def spy_world(self, config=PhysicsConfig(), ground=True):
+        worlds.append(config.timestep_s)  # the planner's worlds, and verify's
+        real_init(self, config, ground)
+
+    monkeypatch.setattr(verify_module, "verify", spy)
+    monkeypatch.setattr(World, "__init__", spy_world)
+    exp = Experiment(tuple(shale_stones[:5]), seed=3, tower=TOWER, config=CONFIG.at_rate(480.0))
+    row = run_tower(exp.job("random", 0))
+    assert row["stones"] >= 1
+    assert rates and all(t == pytest.approx(1 / 480) for t in rates)
+    assert worlds and all(t == pytest.approx(1 / 480) for t in worlds)
+
+
+def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower):
+    from drystack.physics import PhysicsConfig
+    from drystack.verify import planned_physics
+
+    assert planned_physics(short_tower) == CONFIG.physics
+    fast = replace(short_tower, parameters={"planner": CONFIG.at_rate(480.0).to_json()})
+    assert planned_physics(fast).timestep_s == pytest.approx(1 / 480)
+    assert planned_physics(fast).solver_iterations == PhysicsConfig().solver_iterations
+    for foreign in ({}, {"planner": "x"}, {"planner": {"physics": {"timestep_s": "fast"}}}):
+        assert planned_physics(replace(short_tower, parameters=foreign)) == PhysicsConfig()

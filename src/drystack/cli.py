@@ -357,12 +357,15 @@ def cmd_wall(args) -> int:
 
 def cmd_verify(args) -> int:
     from drystack.plan import load_plan
-    from drystack.verify import shake, verify
+    from drystack.verify import planned_physics, shake, verify
 
     plan = load_plan(args.plan)
     if not plan.steps:
         raise DrystackError(f"{args.plan}: the plan has no steps")
-    report = verify(plan, seconds=args.seconds, tolerance_m=args.tolerance_mm / 1000)
+    physics = planned_physics(plan)
+    report = verify(
+        plan, seconds=args.seconds, tolerance_m=args.tolerance_mm / 1000, physics=physics
+    )
     shaken = None
     if args.shake_mm is not None:
         shaken = shake(
@@ -372,6 +375,7 @@ def cmd_verify(args) -> int:
             seconds=args.shake_seconds,
             direction=args.shake_direction,
             tolerance_m=args.tolerance_mm / 1000,
+            physics=physics,
         )
     if args.json:
         print(

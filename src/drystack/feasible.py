@@ -93,6 +93,27 @@ class FeasibleConfig:
     screen_gap_m: float = 0.004
     screen_grid_m: float = 0.002
 
+    STEP_FIELDS = (
+        "max_drop_steps",
+        "settle_run_steps",
+        "max_settle_steps",
+        "hold_steps",
+        "contact_steps",
+    )
+    """The parameters counted in engine steps (of :attr:`PhysicsConfig.timestep_s
+    <drystack.physics.PhysicsConfig.timestep_s>`, 1/240 s by default)."""
+
+    def at_rate(self, factor: float) -> FeasibleConfig:
+        """These settings for an engine stepped ``factor`` times as often: every step count
+        times ``factor`` (rounded; a count above 0 stays above 0), so that each lasts as long."""
+        if factor <= 0:
+            raise ValueError("the step rate factor must be positive")
+        scaled = {}
+        for name in self.STEP_FIELDS:
+            n = getattr(self, name)
+            scaled[name] = max(1, int(round(n * factor))) if n > 0 else 0
+        return replace(self, **scaled)
+
     def __post_init__(self):
         if self.sampler not in SAMPLERS:
             raise ValueError(

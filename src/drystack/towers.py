@@ -131,6 +131,19 @@ class TowerConfig:
     def __post_init__(self):
         check_stone_order(self.stone_order)
 
+    def at_rate(self, hz: float) -> TowerConfig:
+        """These settings with the engine stepped at ``hz`` a second (240 by default): the
+        timestep 1/``hz``, and the feasible test's step counts scaled so that each lasts as long
+        as before (the settings in seconds stay as they are)."""
+        if hz <= 0:
+            raise ValueError("the engine's rate must be positive")
+        factor = hz * self.physics.timestep_s
+        return replace(
+            self,
+            physics=replace(self.physics, timestep_s=1.0 / hz),
+            feasible=self.feasible.at_rate(factor),
+        )
+
     def to_json(self) -> dict:
         d = asdict(self)
         # settings added after results/ was written are recorded only where they differ from
@@ -642,13 +655,19 @@ def plan_tower(
     return TowerPlanner(stones, tower, policy, config, seed, progress, pool).plan()
 
 
-def verified_height(plan: Plan, seconds: float = 5.0, tolerance_m: float = 0.01) -> int:
+def verified_height(
+    plan: Plan,
+    seconds: float = 5.0,
+    tolerance_m: float = 0.01,
+    physics: PhysicsConfig = PhysicsConfig(),
+) -> int:
     """The number of the plan's first stones that stand when rebuilt from the plan alone in a
-    fresh world (:func:`drystack.verify.verify`): the whole tower if it stands, else the
-    tallest part of it, from the bottom, that does."""
+    fresh world (:func:`drystack.verify.verify`, with the engine settings it was planned
+    with): the whole tower if it stands, else the tallest part of it, from the bottom, that
+    does."""
     from drystack.verify import verify
 
     for n in range(len(plan.steps), 0, -1):
-        if verify(replace(plan, steps=plan.steps[:n]), seconds, tolerance_m).passed:
+        if verify(replace(plan, steps=plan.steps[:n]), seconds, tolerance_m, physics).passed:
             return n
     return 0

@@ -104,6 +104,23 @@ def _displacements(world: World, plan: Plan, bodies: dict[str, int]) -> list[Sto
     return out
 
 
+def planned_physics(plan: Plan) -> PhysicsConfig:
+    """The engine settings ``plan`` was planned with, as its parameters record them
+    (``parameters.planner.physics``); the defaults where it records none, or for a setting it
+    does not know."""
+    planner = plan.parameters.get("planner")
+    recorded = planner.get("physics") if isinstance(planner, dict) else None
+    if not isinstance(recorded, dict):
+        return PhysicsConfig()
+    defaults = asdict(PhysicsConfig())
+    known = {
+        k: type(defaults[k])(v)
+        for k, v in recorded.items()
+        if k in defaults and isinstance(v, (int, float)) and not isinstance(v, bool)
+    }
+    return PhysicsConfig(**known)
+
+
 def verify(
     plan: Plan,
     seconds: float = 5.0,

@@ -56,6 +56,8 @@ def _tower_setup(args):
         stone_order=args.stone_order,
         verify_commit_s=args.verify_commit,
     )
+    if args.physics_hz != 1.0 / config.physics.timestep_s:
+        config = config.at_rate(args.physics_hz)
     return tower, config
 
 
@@ -126,7 +128,7 @@ def cmd_tower(args) -> int:
     paths = write_outputs(plan, out, "tower", args.gif)
     from drystack.plan import load_plan
 
-    report = verify(load_plan(paths["plan"]), seconds=5.0, tolerance_m=0.01)
+    report = verify(load_plan(paths["plan"]), seconds=5.0, tolerance_m=0.01, physics=config.physics)
     m = plan.metrics
     table = Table(title=f"tower, method {args.method}, seed {args.seed}")
     for col in (
@@ -540,6 +542,7 @@ def _command(args, head: str = "drystack bench towers", selection: str | None = 
         f"--footprint {args.footprint:g}",
         f"--orientations {args.orientations}",
         f"--clearance-mm {args.clearance_mm:g}",
+        f"--physics-hz {args.physics_hz:g}",
         f"--max-trials {args.max_trials}",
         f"--dynamics {args.dynamics}",
         f"--support {args.support}",
@@ -577,6 +580,7 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
     """The tower planner's options; ``weights``: also the weighted cost's (not the
     ablation's, whose variants are all the paper's filter)."""
     from drystack.feasible import FeasibleConfig
+    from drystack.physics import PhysicsConfig
     from drystack.stones import STONE_ORDERS
     from drystack.support import SUPPORT_METHODS, SupportConfig
 
@@ -599,6 +603,13 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
         default=FeasibleConfig().clearance_m * 1000.0,
         help="height above the structure at which each candidate is released, mm (default "
         f"{FeasibleConfig().clearance_m * 1000.0:g})",
+    )
+    p.add_argument(
+        "--physics-hz",
+        type=positive_float,
+        default=1.0 / PhysicsConfig().timestep_s,
+        help="engine steps a second (default %(default)g); the feasible test's step counts are "
+        "scaled with it, so that its durations stay the same, and heights are measured at it",
     )
     p.add_argument("--max-trials", type=positive_int, default=5, help="stones tried per placement")
     p.add_argument(

@@ -125,7 +125,7 @@ def run_tower(job: TowerJob) -> dict:
     else:
         policy = tower_policy(job.method, job.weights, job.local_search)
     plan = plan_tower(list(job.stones), job.tower, policy, job.config, seed=job.seed)
-    stood = verified_height(plan, job.verify_seconds, job.verify_tolerance_m)
+    stood = verified_height(plan, job.verify_seconds, job.verify_tolerance_m, job.config.physics)
     m = plan.metrics
     return {
         "method": job.method,
