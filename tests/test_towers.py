@@ -299,9 +299,48 @@ def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower
     from drystack.physics import PhysicsConfig
     from drystack.verify import planned_physics
 
-    assert planned_physics(short_tower) == CONFIG.physics
+    def recorded(**physics):
+        return replace(short_tower, parameters={"planner": {"physics": physics}})
+
     fast = replace(short_tower, parameters={"planner": CONFIG.at_rate(480.0).to_json()})
     assert planned_physics(fast).timestep_s == pytest.approx(1 / 480)
     assert planned_physics(fast).solver_iterations == PhysicsConfig().solver_iterations
-    for foreign in ({}, {"planner": "x"}, {"planner": {"physics": {"timestep_s": "fast"}}}):
+    assert planned_physics(recorded(solver_iterations=120.0)).solver_iterations == 120
+    odd = (
+        {"timestep_s": "fast"},
+        {"timestep_s": 0},
+        {"timestep_s": -0.01},
+        {"timestep_s": float("nan")},
+        {"solver_iterations": float("inf")},
+        {"solver_iterations": 0},
+        {"timestep_s": 10**400},
+        {"timestep_s": True},
+    )
+    for physics in odd:  # each odd value falls back to the default, never an error
+        assert planned_physics(recorded(**physics)) == PhysicsConfig()
+    for foreign in ({}, {"planner": "x"}, {"planner": {"physics": [1]}}):
         assert planned_physics(replace(short_tower, parameters=foreign)) == PhysicsConfig()
+
+
+def test_drystack_verify_rebuilds_and_shakes_at_the_recorded_rate(
+    short_tower, tmp_path, monkeypatch
+):
+    import drystack.verify as verify_module
+    from drystack.cli import main
+    from drystack.plan import save_plan
+
+    fast = replace(short_tower, parameters={"planner": CONFIG.at_rate(480.0).to_json()})
+    path = save_plan(fast, tmp_path / "plan.json")
+    rates = []
+    for name in ("verify", "shake"):
+        real = getattr(verify_module, name)
+
+        def spy(*args, _real=real, **kwargs):
+            rates.append(kwargs["physics"].timestep_s)
+            return _real(*args, **kwargs)
+
+        monkeypatch.setattr(verify_module, name, spy)
+    assert main(
+        ["verify", str(path), "--seconds", "1", "--shake-mm", "1", "--shake-seconds", "1"]
+    ) in (0, 1)
+    assert rates == [pytest.approx(1 / 480)] * 2

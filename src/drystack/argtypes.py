@@ -7,6 +7,7 @@ the parser is being built.
 from __future__ import annotations
 
 import argparse
+import math
 
 
 def _number(text: str, kind, what: str):
@@ -18,14 +19,14 @@ def _number(text: str, kind, what: str):
 
 def positive_float(text: str) -> float:
     v = _number(text, float, "a number")
-    if not v > 0:
+    if not (v > 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"expected a positive number, got {text}")
     return v
 
 
 def non_negative_float(text: str) -> float:
     v = _number(text, float, "a number")
-    if not v >= 0:
+    if not (v >= 0 and math.isfinite(v)):
         raise argparse.ArgumentTypeError(f"expected a number >= 0, got {text}")
     return v
 

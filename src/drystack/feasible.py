@@ -339,6 +339,11 @@ def structure_layout(
     return {b: world.aabb(b) for b in placed}, {b: world.near(b, TOUCH_M) for b in placed}
 
 
+EARLY_EXIT_EVERY_S = 8 / 240
+"""How often (s) a falling or settling candidate is checked for having gone beyond the early
+exit's distance."""
+
+
 def _moved_far(start: Pose, now: Pose, config: FeasibleConfig, factor: float) -> bool:
     return translation_distance(start, now) > factor * config.accept_distance_m or rotation_angle(
         start, now
@@ -373,6 +378,8 @@ def drop_and_settle(
     def outcome(reason: str, **kw) -> Outcome:
         return Outcome(reason, start, world.pose(body), steps, **kw)
 
+    # The early exit looks every 1/30 s (8 steps at the default 240 Hz).
+    every = max(1, int(round(EARLY_EXIT_EVERY_S / world.config.timestep_s)))
     # Lines 6-8: fall until three contact points.
     while len(world.contacts(body)) < config.min_contacts:
         if steps >= config.max_drop_steps:
@@ -381,7 +388,7 @@ def drop_and_settle(
         steps += 1
         if (
             config.early_exit_factor < np.inf
-            and steps % 8 == 0
+            and steps % every == 0
             and _moved_far(start, world.pose(body), config, config.early_exit_factor)
         ):
             return outcome("moved")
@@ -401,7 +408,7 @@ def drop_and_settle(
         run = run + 1 if _is_slow(world, body, config) else 0
         if (
             config.early_exit_factor < np.inf
-            and settle % 8 == 0
+            and settle % every == 0
             and _moved_far(start, world.pose(body), config, config.early_exit_factor)
         ):
             return outcome("moved")

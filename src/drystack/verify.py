@@ -10,6 +10,7 @@ moved beyond the tolerance relative to the base.
 
 from __future__ import annotations
 
+import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -108,16 +109,25 @@ def planned_physics(plan: Plan) -> PhysicsConfig:
     """The engine settings ``plan`` was planned with, as its parameters record them
     (``parameters.planner.physics``); the defaults where it records none, or for a setting it
     does not know."""
-    planner = plan.parameters.get("planner")
+    parameters = plan.parameters if isinstance(plan.parameters, dict) else {}
+    planner = parameters.get("planner")
     recorded = planner.get("physics") if isinstance(planner, dict) else None
     if not isinstance(recorded, dict):
         return PhysicsConfig()
     defaults = asdict(PhysicsConfig())
-    known = {
-        k: type(defaults[k])(v)
-        for k, v in recorded.items()
-        if k in defaults and isinstance(v, (int, float)) and not isinstance(v, bool)
-    }
+    known = {}
+    for k, v in recorded.items():
+        if k not in defaults or isinstance(v, bool) or not isinstance(v, (int, float)):
+            continue
+        try:
+            value = type(defaults[k])(v)
+        except (OverflowError, ValueError):  # NaN or infinite
+            continue
+        if not math.isfinite(value):
+            continue
+        if k in ("timestep_s", "solver_iterations") and value <= 0:
+            continue  # a world that never steps would pass any plan
+        known[k] = value
     return PhysicsConfig(**known)
 
 
