@@ -145,3 +145,29 @@ def test_wall_with_beds_asked_lays_the_middle_course_on_them(tmp_path):
     # without it this wall's second course has stones offering 5.2 and 5.8 cm^2; the first and
     # top courses are not asked
     assert middle and min(middle) >= 6e-4
+
+
+def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
+    import drystack.planner as planner
+    from drystack.planner import PlannerConfig
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(stones, wall, policy, config, **kwargs):
+        seen.append(config)
+        raise Stop
+
+    monkeypatch.setattr(planner, "plan_wall", capture)
+    args = ["wall", "--generate", "shale:6", "--courses", "1", "--out", str(tmp_path / "w")]
+    for extra in ([], ["--physics-hz", "480"]):
+        with pytest.raises(Stop):
+            main([*args, *extra])
+    default, fast = seen
+    assert default.physics == PlannerConfig().physics
+    assert fast.physics.timestep_s == 1 / 480
+    for name in ("max_settle_steps", "hold_steps", "max_drop_steps"):
+        assert getattr(fast.feasible, name) == 2 * getattr(default.feasible, name)
+    assert fast.at_rate(240.0).feasible == default.feasible

@@ -311,6 +311,8 @@ def cmd_wall(args) -> int:
         max_bed_tilt_deg=args.max_bed_tilt,
         stone_order=args.stone_order,
     )
+    if args.physics_hz != 1.0 / config.physics.timestep_s:
+        config = config.at_rate(args.physics_hz)
     policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
         plan = plan_wall(
@@ -444,6 +446,7 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from drystack.physics import PhysicsConfig
     from drystack.planner import PlannerConfig
     from drystack.policies import WALL_POLICIES
     from drystack.stones import STONE_ORDERS
@@ -718,6 +721,13 @@ def build_parser() -> argparse.ArgumentParser:
         default=planner.max_seconds_per_placement,
         metavar="S",
         help="stop a placement's trials after S seconds (plans then depend on the machine's speed)",
+    )
+    wall.add_argument(
+        "--physics-hz",
+        type=positive_float,
+        default=1.0 / PhysicsConfig().timestep_s,
+        help="engine steps a second (default %(default)g); the feasible test's step counts are "
+        "scaled with it, so that its durations stay the same",
     )
     wall.add_argument(
         "--workers",

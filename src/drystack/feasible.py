@@ -132,6 +132,21 @@ class FeasibleConfig:
             )
 
 
+def at_engine_rate(config, hz: float):
+    """``config``, a planner's settings (a frozen dataclass with ``physics`` and ``feasible``:
+    a wall's or a tower's), with the engine stepped at ``hz`` a second (240 by default): the
+    timestep 1/``hz``, and the feasible test's step counts scaled so that each lasts as long as
+    before (the settings in seconds stay as they are)."""
+    if not hz > 0:
+        raise ValueError("the engine's rate must be positive")
+    factor = hz * config.physics.timestep_s
+    return replace(
+        config,
+        physics=replace(config.physics, timestep_s=1.0 / hz),
+        feasible=config.feasible.at_rate(factor),
+    )
+
+
 @dataclass(frozen=True)
 class Region:
     """An axis-aligned rectangle of the xy plane, m, over which release positions are spread.

@@ -18,7 +18,14 @@ import numpy as np
 
 from drystack import __version__
 from drystack.errors import DrystackError
-from drystack.feasible import FeasibleConfig, FeasiblePose, Region, feasible_poses, place
+from drystack.feasible import (
+    FeasibleConfig,
+    FeasiblePose,
+    Region,
+    at_engine_rate,
+    feasible_poses,
+    place,
+)
 from drystack.features import pose_features
 from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, Snapshot, World
@@ -252,6 +259,11 @@ class PlannerConfig:
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
+
+    def at_rate(self, hz: float) -> PlannerConfig:
+        """These settings with the engine stepped at ``hz`` a second
+        (:func:`~drystack.feasible.at_engine_rate`)."""
+        return at_engine_rate(self, hz)
 
     def to_json(self) -> dict:
         d = asdict(self)

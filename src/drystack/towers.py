@@ -28,6 +28,7 @@ from drystack.errors import DrystackError
 from drystack.feasible import (
     FeasibleConfig,
     FeasiblePose,
+    at_engine_rate,
     evaluate_starts,
     feasible_poses,
     place,
@@ -135,14 +136,7 @@ class TowerConfig:
         """These settings with the engine stepped at ``hz`` a second (240 by default): the
         timestep 1/``hz``, and the feasible test's step counts scaled so that each lasts as long
         as before (the settings in seconds stay as they are)."""
-        if hz <= 0:
-            raise ValueError("the engine's rate must be positive")
-        factor = hz * self.physics.timestep_s
-        return replace(
-            self,
-            physics=replace(self.physics, timestep_s=1.0 / hz),
-            feasible=self.feasible.at_rate(factor),
-        )
+        return at_engine_rate(self, hz)
 
     def to_json(self) -> dict:
         d = asdict(self)
