@@ -311,8 +311,7 @@ def cmd_wall(args) -> int:
         max_bed_tilt_deg=args.max_bed_tilt,
         stone_order=args.stone_order,
     )
-    if args.physics_hz != 1.0 / config.physics.timestep_s:
-        config = config.at_rate(args.physics_hz)
+    config = config.at_rate(args.physics_hz)  # the same settings at the default rate
     policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
         plan = plan_wall(
@@ -445,8 +444,21 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
     )
 
 
-def build_parser() -> argparse.ArgumentParser:
+def add_physics_rate(p: argparse.ArgumentParser) -> None:
+    """``--physics-hz``: the engine's rate for a planning command (see
+    :func:`drystack.feasible.at_engine_rate`)."""
     from drystack.physics import PhysicsConfig
+
+    p.add_argument(
+        "--physics-hz",
+        type=positive_float,
+        default=1.0 / PhysicsConfig().timestep_s,
+        help="engine steps a second (default %(default)g); the feasible test's step counts are "
+        "scaled with it, so that its durations stay the same, and the plan is verified at it",
+    )
+
+
+def build_parser() -> argparse.ArgumentParser:
     from drystack.planner import PlannerConfig
     from drystack.policies import WALL_POLICIES
     from drystack.stones import STONE_ORDERS
@@ -722,13 +734,7 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="S",
         help="stop a placement's trials after S seconds (plans then depend on the machine's speed)",
     )
-    wall.add_argument(
-        "--physics-hz",
-        type=positive_float,
-        default=1.0 / PhysicsConfig().timestep_s,
-        help="engine steps a second (default %(default)g); the feasible test's step counts are "
-        "scaled with it, so that its durations stay the same",
-    )
+    add_physics_rate(wall)
     wall.add_argument(
         "--workers",
         type=positive_int,

@@ -56,8 +56,7 @@ def _tower_setup(args):
         stone_order=args.stone_order,
         verify_commit_s=args.verify_commit,
     )
-    if args.physics_hz != 1.0 / config.physics.timestep_s:
-        config = config.at_rate(args.physics_hz)
+    config = config.at_rate(args.physics_hz)  # the same settings at the default rate
     return tower, config
 
 
@@ -579,8 +578,8 @@ def _note(args, rows) -> str:
 def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
     """The tower planner's options; ``weights``: also the weighted cost's (not the
     ablation's, whose variants are all the paper's filter)."""
+    from drystack.cli import add_physics_rate
     from drystack.feasible import FeasibleConfig
-    from drystack.physics import PhysicsConfig
     from drystack.stones import STONE_ORDERS
     from drystack.support import SUPPORT_METHODS, SupportConfig
 
@@ -604,13 +603,7 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
         help="height above the structure at which each candidate is released, mm (default "
         f"{FeasibleConfig().clearance_m * 1000.0:g})",
     )
-    p.add_argument(
-        "--physics-hz",
-        type=positive_float,
-        default=1.0 / PhysicsConfig().timestep_s,
-        help="engine steps a second (default %(default)g); the feasible test's step counts are "
-        "scaled with it, so that its durations stay the same, and heights are measured at it",
-    )
+    add_physics_rate(p)
     p.add_argument("--max-trials", type=positive_int, default=5, help="stones tried per placement")
     p.add_argument(
         "--dynamics",
