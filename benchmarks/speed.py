@@ -11,6 +11,7 @@ pay for. (Until 2026-12-14 the structures grew taller with K and were dropped st
 which fell off the course below; see the history of results/speed.md.)
 
     python benchmarks/speed.py [--ks 6,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
+    python benchmarks/speed.py --only-long-wall [--long-wall-budget 480]
 
 Prints Markdown tables and writes results/speed.json and results/speed.md. Resumable: the
 candidate runs and every wall are kept in results/speed-runs/ and not run again.
@@ -190,11 +191,19 @@ SETTINGS = {
 }
 
 
+RESEATED = ", reseated"
+"""A setting's name with this after it: the same settings with ``PlannerConfig.reseat``."""
+
+
 def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | None = None) -> dict:
     """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
     base = PlannerConfig()
+    reseat = setting.endswith(RESEATED)
     config = replace(
-        base, feasible=SETTINGS[setting](base.feasible), max_candidates_per_placement=budget
+        base,
+        feasible=SETTINGS[setting.removesuffix(RESEATED)](base.feasible),
+        max_candidates_per_placement=budget,
+        reseat=reseat,
     )
     if setting == "paper":  # the paper's support polygon: the engine's contact points
         config = replace(config, support=SupportConfig(method="contacts"))
@@ -275,13 +284,22 @@ def walls_section(seeds, n_stones):
 
 def long_wall_section(seed: int, n_stones: int, budget: int):
     wall = Wall(length_m=1.0, courses=6)
-    r = plan_one("fast", seed, wall, n_stones, budget)
+    runs = [plan_one(setting, seed, wall, n_stones, budget) for setting in LONG_WALL_SETTINGS]
     table = print_table(
-        f"A long wall (1 m, 6 courses, seed {seed}), fast settings, a budget of {budget} "
+        f"A long wall (1 m, 6 courses, seed {seed}, {n_stones} stones), a budget of {budget} "
         "candidates per placement",
-        ["stones per course", "stones", "verify", "candidates", "planning s", "s/stone"],
+        [
+            "settings",
+            "stones per course",
+            "stones",
+            "verify",
+            "candidates",
+            "planning s",
+            "s/stone",
+        ],
         [
             [
+                r["setting"],
                 "-".join(str(n) for n in r["stones_per_course"]),
                 r["stones"],
                 "passed" if r["verify_passed"] else "FAILED",
@@ -289,9 +307,13 @@ def long_wall_section(seed: int, n_stones: int, budget: int):
                 f"{r['planning_seconds']:.0f}",
                 f"{r['seconds_per_stone']:.1f}",
             ]
+            for r in runs
         ],
     )
-    return table, r
+    return table, runs
+
+
+LONG_WALL_SETTINGS = ("fast", "fast" + RESEATED)
 
 
 def main() -> None:
@@ -303,6 +325,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--walls", type=int, default=2, help="default walls per setting (0: none)")
     ap.add_argument("--long-wall", action="store_true", help="also plan a 1 m, 6-course wall")
+    ap.add_argument(
+        "--only-long-wall",
+        action="store_true",
+        help="plan only the long wall (results/speed-long-wall.{md,json})",
+    )
     ap.add_argument("--stones", type=int, default=24, help="stones per default wall")
     ap.add_argument(
         "--long-wall-budget", type=int, default=480, help="candidates per placement, long wall"
@@ -310,6 +337,11 @@ def main() -> None:
     args = ap.parse_args()
     ks = [int(k) for k in args.ks.split(",")]
     t0 = time.perf_counter()
+    if args.only_long_wall:
+        table, result = long_wall_section(1, 80, args.long_wall_budget)
+        result = {"long_wall": result, "seconds": time.perf_counter() - t0}
+        print(f"\nwrote {write_result('speed-long-wall', result, table)}")
+        return
     stones = [
         stone_from_mesh(generate_mesh("shale", args.seed, i), f"shale-{i:03d}")
         for i in range(int(max(ks) * (1 + SPARE_STONES)) + 4)

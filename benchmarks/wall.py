@@ -91,6 +91,7 @@ def settings(
     screen: int | None = None,
     tilt_test: float | None = None,
     reserve_top: int | None = None,
+    reseat: bool | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -129,6 +130,7 @@ def settings(
     config, name = _override(config, name, "max_bed_tilt_deg", max_tilt, "-tilt{:g}")
     config, name = _override(config, name, "tilt_test_deg", tilt_test, "-tilttest{:g}")
     config, name = _override(config, name, "reserve_top_stones", reserve_top, "-reserve{}")
+    config, name = _override(config, name, "reseat", reseat, "-reseat" if reseat else "-unreseated")
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -238,6 +240,7 @@ def main() -> None:
     ap.add_argument("--screen", type=positive_int, default=None, metavar="F")
     ap.add_argument("--tilt-test", type=non_negative_float, default=None, metavar="DEG")
     ap.add_argument("--reserve-top", type=non_negative_int, default=None, metavar="K")
+    ap.add_argument("--reseat", choices=("on", "off"), default=None)
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -260,6 +263,7 @@ def main() -> None:
         args.screen,
         args.tilt_test,
         args.reserve_top,
+        None if args.reseat is None else args.reseat == "on",
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

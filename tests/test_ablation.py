@@ -365,3 +365,23 @@ def test_broad_robust_takes_the_filtered_pose_whose_tower_moves_least_in_a_shake
     x = plan.steps[0].pose.position[0]
     assert len(set(np.round(shaken, 4))) > 1  # a real choice
     assert x in shaken and abs(x - 0.004) == min(abs(v - 0.004) for v in shaken)
+
+
+def test_broad_area_takes_the_filtered_pose_on_the_broadest_support():
+    from drystack.policies import AreaTowerFilter
+    from drystack.towers import METHOD_PLANNER
+
+    policy = tower_policy("broad-area")
+    assert isinstance(policy, AreaTowerFilter) and policy.filters == ("area", "distance", "slope")
+    assert METHOD_PLANNER["broad-area"] == METHOD_PLANNER["broad-filter"]
+    # the area filter (mean 0.0025) keeps 1, 2, 3; the distance filter (mean 0.02) keeps 1, 3;
+    # of those the broadest support is 3's, though 2's area is the largest of all
+    cs = [tcand(0.001, 0.01), tcand(0.003, 0.01), tcand(0.004, 0.04), tcand(0.0035, 0.01)]
+    for seed in range(5):
+        d = policy.choose(cs, TOWER, np.random.default_rng(seed))
+        assert d.index == 3 and d.sizes == {"X_F": 4, "X_F1": 3, "X_F2": 2, "X_F3": 2}
+    # ties are broken at random among the broadest
+    tied = [tcand(0.003), tcand(0.001), tcand(0.003)]
+    picks = {policy.choose(tied, TOWER, np.random.default_rng(s)).index for s in range(20)}
+    assert picks == {0, 2}
+    assert policy.choose([], TOWER, RNG).index is None

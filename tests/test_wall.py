@@ -594,3 +594,37 @@ def test_a_plan_records_its_wall_filters_only_where_they_are_not_the_papers(shal
     assert reordered.parameters["filters"] == list(WALL_FILTERS[::-1])
     paper = plan_wall(shale_stones, WALL, Refusing(), config, seed=4)
     assert "filters" not in paper.parameters and paper.parameters["policy"] == "hierarchical"
+
+
+def test_reseated_placements_see_the_structure_as_the_plan_has_it(shale_stones, monkeypatch):
+    from dataclasses import replace
+
+    import drystack.planner as planner_module
+
+    seen = []  # per placement's trial: {stone id: CoM} of the placed stones as the world has them
+    real = planner_module.feasible_poses
+
+    def spy(world, *a, **k):
+        seen.append({world.stone_of(b).id: world.pose(b).position for b in world.placed()})
+        return real(world, *a, **k)
+
+    monkeypatch.setattr(planner_module, "feasible_poses", spy)
+
+    def off_plan(config) -> list[float]:
+        """How far (m) each placed stone lay from its pose in the plan when a later trial ran."""
+        seen.clear()
+        plan = plan_wall(shale_stones, WALL, config=config, seed=4)
+        planned = {s.stone: np.asarray(s.pose.position) for s in plan.steps}
+        assert len(plan.steps) >= 3
+        return [
+            float(np.linalg.norm(np.asarray(p) - planned[sid]))
+            for poses in seen
+            for sid, p in poses.items()
+            if sid in planned
+        ]
+
+    reseated = off_plan(replace(CONFIG, reseat=True))
+    assert reseated and max(reseated) < 1e-9
+    # without: the stones have crept a little from where the plan puts them
+    assert max(off_plan(CONFIG)) > 1e-6
+    assert "reseat" not in CONFIG.to_json() and replace(CONFIG, reseat=True).to_json()["reseat"]

@@ -310,6 +310,7 @@ def cmd_wall(args) -> int:
         course_retries=args.course_retries,
         max_bed_tilt_deg=args.max_bed_tilt,
         stone_order=args.stone_order,
+        reseat=args.reseat,
     )
     config = config.at_rate(args.physics_hz)  # the same settings at the default rate
     policy = WALL_POLICIES[args.policy]()
@@ -597,6 +598,14 @@ def build_parser() -> argparse.ArgumentParser:
         default=planner.centre_on_bed,
         help="release stones above the first course over the middle of the bed below instead "
         f"of the wall's axis (default {'on' if planner.centre_on_bed else 'off'})",
+    )
+    wall.add_argument(
+        "--reseat",
+        action=argparse.BooleanOptionalAction,
+        default=planner.reseat,
+        help="after each placement put the placed stones back at their poses in the plan, at "
+        "rest, so that the engine's creep does not add up over a long wall "
+        f"(default {'on' if planner.reseat else 'off'})",
     )
     wall.add_argument(
         "--min-bed",

@@ -208,6 +208,15 @@ class PlannerConfig:
     ablation, ``results/ablation``); walls try it in the wall ablation's ``broad-first``
     variant.
 
+    With ``reseat`` (beyond the paper; off by default), once a placement is committed every
+    placed stone is put back at its pose in the plan, at rest: the next placement's candidates
+    then run on the structure the plan describes (the one ``drystack verify`` rebuilds), and
+    the engine's creep (placed stones slide a little in every simulated second of the commit
+    checks) does not add up over the placements until the drift check refuses every commit. On
+    a 1 m, 6-course wall (seed 1, 80 stones, local dynamics, 480 candidates a placement) that
+    took it from 12 / 12 / 0 / 0 / 0 / 0 stones per course (17 of the 18 commits tried in the
+    third course failing the drift check) to 14 / 14 / 8 / 1 / 0 / 0, verify passing both.
+
     ``tilt_test_deg`` at 1.5 instead of 3 did not feed the top course either, though at 3 deg the tilt
     test rejects most of the poses chosen for it (seed 1: all 23): seeds 1, 4 and 5 built 5 / 3 / 1 /
     0, 5 / 4 / 1 / 0 and 4 / 5 / 3 / 0 (``results/wall-tilttest1.5.md``), the failures of the top
@@ -256,6 +265,7 @@ class PlannerConfig:
     max_bed_tilt_deg: float | None = None
     reserve_top_stones: int = 0
     stone_order: str = "random"
+    reseat: bool = False
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
@@ -285,6 +295,8 @@ class PlannerConfig:
             del d["reserve_top_stones"]
         if d["stone_order"] == "random":
             del d["stone_order"]
+        if not d["reseat"]:
+            del d["reseat"]
         if d["feasible"]["screen_factor"] == 1:
             for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):
                 del d["feasible"][k]
@@ -673,6 +685,8 @@ class WallPlanner:
                 failure = self._commit(stone, chosen, course)
                 if failure is None:
                     body = self.world.body(stone)
+                    if self.config.reseat:
+                        self._reseat({body: chosen.pose.pose})
                     self.placed[body] = self._placed_stone(body, stone.id, course, role)
                     self._refresh_placed()
                     self.remaining.remove(stone)
@@ -917,6 +931,15 @@ class WallPlanner:
             tuple(self.world.pose(body).position),
             (float(hull[:, 0].min()), float(hull[:, 0].max())),
         )
+
+    def _reseat(self, new: dict[int, Pose]) -> None:
+        """Put every placed stone back at its pose in the plan (``new``: the stone just
+        committed, not yet in it), at rest: what the next placement sees is then the structure
+        the plan describes and ``drystack verify`` rebuilds, and the engine's creep (a stone
+        sliding a little in every second simulated) does not add up over the placements."""
+        planned = {self.world.body_of(st.stone): st.pose for st in self.steps} | new
+        for body, pose in planned.items():
+            self.world.set_pose(body, pose)
 
     def _refresh_placed(self) -> None:
         """Placed stones are dynamic and settle a little under new ones: keep their records current."""

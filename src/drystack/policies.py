@@ -298,6 +298,25 @@ class RobustTowerFilter(TowerFilter):
         return Decision(best[int(rng.integers(len(best)))] if len(best) > 1 else best[0], sizes)
 
 
+class AreaTowerFilter(TowerFilter):
+    """Beyond the paper: the paper's tower filter, then of the poses it keeps, the one on the
+    broadest support (the largest support polygon area; ties at random) instead of one at
+    random. The area filter is the one that carries the filter's gain (the ablation,
+    ``results/ablation/``); a tall stack rocks on its narrowest bed."""
+
+    name = "broad-area"
+
+    def choose(self, candidates, context, rng):
+        idx, sizes = self.survivors(candidates)
+        if len(idx) == 0:
+            return Decision(None, sizes)
+        area = np.array([candidates[i].features.support_area_m2 for i in idx])
+        best = idx[area == area.max()]
+        return Decision(
+            int(best[rng.integers(len(best))]) if len(best) > 1 else int(best[0]), sizes
+        )
+
+
 class LookaheadPolicy(Policy):
     """Beyond the paper: the candidate on which the next stones find the most poses.
 
@@ -435,11 +454,12 @@ TOWER_METHODS = (
 )
 """The methods of the tower experiment (Fig. 5 and Table 1), in the paper's order."""
 
-EXTRA_TOWER_METHODS = ("broad-filter", "broad-lean", "broad-robust", "lookahead")
+EXTRA_TOWER_METHODS = ("broad-filter", "broad-lean", "broad-robust", "broad-area", "lookahead")
 """Tower methods beyond the paper, not in the paper's ``all``: ``broad-filter``, the paper's
 tower filter with the planner's broadest stones first and every placement verified as rebuilt
 (:data:`drystack.towers.METHOD_PLANNER`); ``broad-lean``, the same planner with the filter
-:data:`LEAN_FILTERS`; ``broad-robust``, the same with :class:`RobustTowerFilter`; and
+:data:`LEAN_FILTERS`; ``broad-robust``, the same with :class:`RobustTowerFilter`;
+``broad-area``, the same with :class:`AreaTowerFilter`; and
 ``lookahead`` (:class:`LookaheadPolicy`)."""
 
 
@@ -456,6 +476,8 @@ def tower_policy(
         return LookaheadPolicy()
     if method == "broad-robust":
         return RobustTowerFilter()
+    if method == "broad-area":
+        return AreaTowerFilter()
     if method in ("broad-filter", "broad-lean"):
         policy = TowerFilter(LEAN_FILTERS if method == "broad-lean" else TOWER_FILTERS)
         policy.name = method

@@ -155,6 +155,7 @@ METHOD_PLANNER: dict[str, dict] = {
     "broad-filter": {"stone_order": "broad-first", "verify_commit_s": 5.0},
     "broad-lean": {"stone_order": "broad-first", "verify_commit_s": 5.0},
     "broad-robust": {"stone_order": "broad-first", "verify_commit_s": 5.0},
+    "broad-area": {"stone_order": "broad-first", "verify_commit_s": 5.0},
 }
 """Planner settings that are part of a tower method (beyond the paper): ``broad-filter`` tries
 the broadest stones first and keeps a stone only if the plan so far verifies (5 s, as the tower

@@ -70,6 +70,7 @@ LABELS = {
     "broad-filter": "broad-first filter (beyond the paper)",
     "broad-lean": "broad-first, lean filter (beyond the paper)",
     "broad-robust": "broad-first filter, firmest in a shake (beyond the paper)",
+    "broad-area": "broad-first filter, broadest support (beyond the paper)",
     "lookahead": "look-ahead (beyond the paper)",
 }
 
@@ -310,6 +311,9 @@ def table1_markdown(rows: list[dict], note: str = "") -> str:
             ("broad-robust", "weighted"),
             ("broad-robust", "random"),
             ("broad-robust", "broad-filter"),
+            ("broad-area", "weighted"),
+            ("broad-area", "random"),
+            ("broad-area", "broad-filter"),
             ("lookahead", "weighted"),
             ("lookahead", "random"),
             ("lookahead", "proposed"),
