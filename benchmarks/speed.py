@@ -12,9 +12,13 @@ which fell off the course below; see the history of results/speed.md.)
 
     python benchmarks/speed.py [--ks 6,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
     python benchmarks/speed.py --only-long-wall [--long-wall-budget 480]
+    python benchmarks/speed.py --no-candidates --walls N [--long-wall]
 
-Prints Markdown tables and writes results/speed.json and results/speed.md. Resumable: the
-candidate runs and every wall are kept in results/speed-runs/ and not run again.
+Prints Markdown tables and writes results/speed.json and results/speed.md (with
+``--only-long-wall`` results/speed-long-wall.*, with ``--no-candidates`` results/speed-walls.*).
+The long wall is planned with the fast settings, unreseated and reseated
+(:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
+results/speed-runs/ and not run again.
 """
 
 from __future__ import annotations
@@ -27,6 +31,7 @@ from dataclasses import replace
 import numpy as np
 from common import RESULTS, build_columns, print_table, settings_digest, write_result
 
+from drystack.argtypes import non_negative_int, positive_int
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
 from drystack.geometry import rotation_angle, translation_distance
@@ -205,7 +210,9 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | N
         max_candidates_per_placement=budget,
         reseat=reseat,
     )
-    if setting == "paper":  # the paper's support polygon: the engine's contact points
+    if (
+        setting.removesuffix(RESEATED) == "paper"
+    ):  # the paper's support polygon: the engine's contact points
         config = replace(config, support=SupportConfig(method="contacts"))
     # the settings' hash names the folder, so that a changed default is planned afresh
     key = settings_digest(config.to_json())
@@ -323,31 +330,55 @@ def main() -> None:
     ap.add_argument("--ks", default="6,10,20,40")
     ap.add_argument("--candidates", type=int, default=96, help="candidates per (K, sampler)")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--walls", type=int, default=2, help="default walls per setting (0: none)")
-    ap.add_argument("--long-wall", action="store_true", help="also plan a 1 m, 6-course wall")
     ap.add_argument(
+        "--walls", type=non_negative_int, default=2, help="default walls per setting (0: none)"
+    )
+    ap.add_argument(
+        "--long-wall", action="store_true", help="also plan the 1 m, 6-course wall (two settings)"
+    )
+    only = ap.add_mutually_exclusive_group()
+    only.add_argument(
+        "--no-candidates",
+        action="store_true",
+        help="skip the candidates section: whole walls only, --walls of each setting and with "
+        "--long-wall the long wall (results/speed-walls.{md,json})",
+    )
+    only.add_argument(
         "--only-long-wall",
         action="store_true",
-        help="plan only the long wall (results/speed-long-wall.{md,json})",
+        help="plan only the long wall, seed 1 and 80 stones as always "
+        "(results/speed-long-wall.{md,json})",
     )
-    ap.add_argument("--stones", type=int, default=24, help="stones per default wall")
+    ap.add_argument("--stones", type=positive_int, default=24, help="stones per default wall")
     ap.add_argument(
-        "--long-wall-budget", type=int, default=480, help="candidates per placement, long wall"
+        "--long-wall-budget",
+        type=positive_int,
+        default=480,
+        help="candidates per placement, long wall",
     )
     args = ap.parse_args()
+    if args.no_candidates and not (args.walls or args.long_wall):
+        ap.error("--no-candidates needs --walls 1 or more, or --long-wall")
     ks = [int(k) for k in args.ks.split(",")]
     t0 = time.perf_counter()
-    if args.only_long_wall:
-        table, result = long_wall_section(1, 80, args.long_wall_budget)
-        result = {"long_wall": result, "seconds": time.perf_counter() - t0}
-        print(f"\nwrote {write_result('speed-long-wall', result, table)}")
+    tables, payload = [], {}
+    if args.only_long_wall or args.no_candidates:
+        if args.no_candidates and args.walls:
+            table, payload["walls"] = walls_section(list(range(1, args.walls + 1)), args.stones)
+            tables.append(table)
+        if args.only_long_wall or args.long_wall:
+            table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget)
+            tables.append(table)
+        payload["seconds"] = time.perf_counter() - t0
+        name = "speed-long-wall" if args.only_long_wall else "speed-walls"
+        path = write_result(name, payload, "\n\n".join(tables))
+        print(f"\nwrote {path}")
         return
     stones = [
         stone_from_mesh(generate_mesh("shale", args.seed, i), f"shale-{i:03d}")
         for i in range(int(max(ks) * (1 + SPARE_STONES)) + 4)
     ]
     structure_stones, candidates = stones[:-4], stones[-4:]
-    tables, payload = [], {}
     samplers = settings_digest(SAMPLERS)  # a changed set of samplers is run again
     cached = (
         RESULTS

@@ -11,7 +11,7 @@ already in results/wall-runs/ are not planned again.
                               [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG]
                               [--course-retries N] [--max-tilt DEG] [--screen F]
-                              [--tilt-test DEG] [--reserve-top K]
+                              [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
@@ -38,8 +38,9 @@ back a course up to N times when a course is left short (``PlannerConfig.course_
 vertical (``PlannerConfig.max_bed_tilt_deg``), ``--screen F`` draws F times the orientations
 and releases those that promise the best support (``FeasibleConfig.screen_factor``),
 ``--tilt-test DEG`` sets the commit check's base tilt (``PlannerConfig.tilt_test_deg``; 0: off),
-``--reserve-top K`` keeps K broad flat stones for the top course (``PlannerConfig.reserve_top_stones``).
-Their results are written to results/wall-load-test.*,
+``--reserve-top K`` keeps K broad flat stones for the top course (``PlannerConfig.reserve_top_stones``),
+``--reseat on`` puts the placed stones back at their plan poses after each commit
+(``PlannerConfig.reseat``). Their results are written to results/wall-load-test.*, results/wall-reseat.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
 settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the planner

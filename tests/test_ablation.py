@@ -374,7 +374,7 @@ def test_broad_area_takes_the_filtered_pose_on_the_broadest_support():
     policy = tower_policy("broad-area")
     assert isinstance(policy, AreaTowerFilter) and policy.filters == ("area", "distance", "slope")
     assert METHOD_PLANNER["broad-area"] == METHOD_PLANNER["broad-filter"]
-    # the area filter (mean 0.0025) keeps 1, 2, 3; the distance filter (mean 0.02) keeps 1, 3;
+    # the area filter (mean 0.002875) keeps 1, 2, 3; the distance filter (mean 0.02) keeps 1, 3;
     # of those the broadest support is 3's, though 2's area is the largest of all
     cs = [tcand(0.001, 0.01), tcand(0.003, 0.01), tcand(0.004, 0.04), tcand(0.0035, 0.01)]
     for seed in range(5):

@@ -102,11 +102,13 @@ def test_a_pool_of_workers_finds_what_one_process_finds(shale_stones, dynamics):
     assert seen[-1] == (len(starts), len(starts))
 
 
-def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones):
+@pytest.mark.parametrize("reseat", [False, True])
+def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones, reseat):
     wall = Wall(length_m=0.2, thickness_m=0.07, courses=1)
     config = PlannerConfig(
         feasible=FeasibleConfig(sampler="flat", orientations_per_position=2, reseed=True),
         max_trials=2,
+        reseat=reseat,
     )
     serial = plan_wall(shale_stones, wall, config=config, seed=4)
     with CandidatePool(2) as pool:

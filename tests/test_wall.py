@@ -610,8 +610,9 @@ def test_reseated_placements_see_the_structure_as_the_plan_has_it(shale_stones, 
 
     monkeypatch.setattr(planner_module, "feasible_poses", spy)
 
-    def off_plan(config) -> list[float]:
-        """How far (m) each placed stone lay from its pose in the plan when a later trial ran."""
+    def off_plan(config):
+        """How far (m) each placed stone lay from its pose in the plan when a later trial ran;
+        and the plan."""
         seen.clear()
         plan = plan_wall(shale_stones, WALL, config=config, seed=4)
         planned = {s.stone: np.asarray(s.pose.position) for s in plan.steps}
@@ -621,10 +622,13 @@ def test_reseated_placements_see_the_structure_as_the_plan_has_it(shale_stones, 
             for poses in seen
             for sid, p in poses.items()
             if sid in planned
-        ]
+        ], plan
 
-    reseated = off_plan(replace(CONFIG, reseat=True))
+    reseated, plan = off_plan(replace(CONFIG, reseat=True))
     assert reseated and max(reseated) < 1e-9
+    # what reseating undid is recorded: the stones had crept, within the drift check's limit
+    assert 1e-6 < plan.metrics["max_reseated_m"] <= CONFIG.plan_drift_m
     # without: the stones have crept a little from where the plan puts them
-    assert max(off_plan(CONFIG)) > 1e-6
+    unreseated, plan = off_plan(CONFIG)
+    assert max(unreseated) > 1e-6 and "max_reseated_m" not in plan.metrics
     assert "reseat" not in CONFIG.to_json() and replace(CONFIG, reseat=True).to_json()["reseat"]

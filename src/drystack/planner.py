@@ -216,6 +216,13 @@ class PlannerConfig:
     a 1 m, 6-course wall (seed 1, 80 stones, local dynamics, 480 candidates a placement) that
     took it from 12 / 12 / 0 / 0 / 0 / 0 stones per course (17 of the 18 commits tried in the
     third course failing the drift check) to 14 / 14 / 8 / 1 / 0 / 0, verify passing both.
+    On the default wall (seeds 1-6) every reseated wall verified and survived the shake, 4.5 /
+    4.0 / 2.7 / 0.8 stones per course, none complete, against 4.5 / 4.3 / 3.2 / 1.3 and 2 of 6
+    complete without (``results/wall-reseat.md``). The stones are put back without being
+    simulated there (a neighbour that crept under a stone may leave it a little off its bed):
+    the next candidates' disturbance check measures against that structure, and
+    ``rebuilt_stand_s`` checks that it stands. The metrics record the farthest a stone was put
+    back (``max_reseated_m``).
 
     ``tilt_test_deg`` at 1.5 instead of 3 did not feed the top course either, though at 3 deg the tilt
     test rejects most of the poses chosen for it (seed 1: all 23): seeds 1, 4 and 5 built 5 / 3 / 1 /
@@ -413,6 +420,9 @@ class WallPlanner:
             "max_settling_m": max((d for d, _ in drift), default=0.0),
             "max_settling_rad": max((a for _, a in drift), default=0.0),
             "settling_m": [d for d, _ in drift],
+            # (with reseat the stones end where the plan puts them, so the settling above is
+            # nil; what they crept is what reseating undid)
+            **({"max_reseated_m": self.reseated_m} if self.config.reseat else {}),
             # every call of Algorithm 3, those of attempts given up by going back a course
             # included: per trial, the stone and what became of its candidates
             "placements": [
@@ -452,6 +462,7 @@ class WallPlanner:
         self.starts: dict[int, _Saved] = {}
         best: dict[int, tuple[tuple[int, int], _Saved]] = {}
         self.retries: list[dict] = []
+        self.reseated_m = 0.0  # with reseat: the farthest a stone was put back (m)
         course = 0
         pending: int | None = None  # the course whose shortness sent the planner back
         while course < wall.courses:
@@ -939,6 +950,8 @@ class WallPlanner:
         sliding a little in every second simulated) does not add up over the placements."""
         planned = {self.world.body_of(st.stone): st.pose for st in self.steps} | new
         for body, pose in planned.items():
+            crept = translation_distance(pose, self.world.pose(body))
+            self.reseated_m = max(self.reseated_m, crept)
             self.world.set_pose(body, pose)
 
     def _refresh_placed(self) -> None:
