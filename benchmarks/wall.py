@@ -60,7 +60,7 @@ from dataclasses import replace
 import numpy as np
 from common import RESULTS, print_table, settings_digest, write_result
 
-from drystack.argtypes import non_negative_float, non_negative_int, positive_int
+from drystack.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan, stage_stones
 from drystack.planner import PlannerConfig, plan_wall
@@ -93,6 +93,7 @@ def settings(
     tilt_test: float | None = None,
     reserve_top: int | None = None,
     reseat: bool | None = None,
+    min_gap_cm: float | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -105,6 +106,9 @@ def settings(
     if through is not None and through != (wall.through_fraction is not None):
         wall = replace(wall, through_fraction=Wall.through_fraction if through else None)
         name += "-through" if through else "-side"
+    wall, name = _override(
+        wall, name, "min_gap_m", None if min_gap_cm is None else min_gap_cm / 100, "-mingap{:g}"
+    )
     if fit_spans is not None and fit_spans != wall.fit_spans:
         wall = replace(wall, fit_spans=fit_spans)
         name += "-spans" if fit_spans else "-anyspan"
@@ -242,6 +246,7 @@ def main() -> None:
     ap.add_argument("--tilt-test", type=non_negative_float, default=None, metavar="DEG")
     ap.add_argument("--reserve-top", type=non_negative_int, default=None, metavar="K")
     ap.add_argument("--reseat", choices=("on", "off"), default=None)
+    ap.add_argument("--min-gap", type=positive_float, default=None, metavar="CM")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -265,6 +270,7 @@ def main() -> None:
         args.tilt_test,
         args.reserve_top,
         None if args.reseat is None else args.reseat == "on",
+        args.min_gap,
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"
