@@ -362,49 +362,46 @@ def main() -> None:
     ks = [int(k) for k in args.ks.split(",")]
     t0 = time.perf_counter()
     tables, payload = [], {}
-    if args.only_long_wall or args.no_candidates:
-        if args.no_candidates and args.walls:
-            table, payload["walls"] = walls_section(list(range(1, args.walls + 1)), args.stones)
-            tables.append(table)
-        if args.only_long_wall or args.long_wall:
-            table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget)
-            tables.append(table)
-        payload["seconds"] = time.perf_counter() - t0
-        name = "speed-long-wall" if args.only_long_wall else "speed-walls"
-        path = write_result(name, payload, "\n\n".join(tables))
-        print(f"\nwrote {path}")
-        return
-    stones = [
-        stone_from_mesh(generate_mesh("shale", args.seed, i), f"shale-{i:03d}")
-        for i in range(int(max(ks) * (1 + SPARE_STONES)) + 4)
-    ]
-    structure_stones, candidates = stones[:-4], stones[-4:]
-    samplers = settings_digest(SAMPLERS)  # a changed set of samplers is run again
-    cached = (
-        RESULTS
-        / "speed-runs"
-        / f"candidates-{args.ks}-{args.candidates}-{args.seed}-{samplers}.json"
-    )
-    if cached.exists():
-        kept = json.loads(cached.read_text())
-        table, payload["candidates"] = kept["table"], kept["runs"]
-        print(table)
-    else:
-        table, payload["candidates"] = candidates_section(
-            structure_stones, candidates, ks, args.candidates, args.seed
-        )
-        atomic_write_json(cached, {"table": table, "runs": payload["candidates"]})
-    tables.append(table)
-    if args.walls:
+    if not (args.only_long_wall or args.no_candidates):
+        table, payload["candidates"] = cached_candidates_section(ks, args.candidates, args.seed)
+        tables.append(table)
+    if args.walls and not args.only_long_wall:
         seeds = list(range(1, args.walls + 1))
         table, payload["walls"] = walls_section(seeds, args.stones)
         tables.append(table)
-    if args.long_wall:
+    if args.long_wall or args.only_long_wall:
         table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget)
         tables.append(table)
     payload["seconds"] = time.perf_counter() - t0
-    path = write_result("speed", payload, "\n\n".join(tables))
+    name = (
+        "speed-long-wall"
+        if args.only_long_wall
+        else "speed-walls"
+        if args.no_candidates
+        else "speed"
+    )
+    path = write_result(name, payload, "\n\n".join(tables))
     print(f"\nwrote {path} ({payload['seconds']:.0f} s)")
+
+
+def cached_candidates_section(ks: list[int], n: int, seed: int) -> tuple[str, list]:
+    """The candidates section, from results/speed-runs/ where it was run with these settings."""
+    samplers = settings_digest(SAMPLERS)  # a changed set of samplers is run again
+    cached = (
+        RESULTS / "speed-runs" / f"candidates-{','.join(map(str, ks))}-{n}-{seed}-{samplers}.json"
+    )
+    if cached.exists():
+        kept = json.loads(cached.read_text())
+        print(kept["table"])
+        return kept["table"], kept["runs"]
+    stones = [
+        stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}")
+        for i in range(int(max(ks) * (1 + SPARE_STONES)) + 4)
+    ]
+    structure_stones, candidates = stones[:-4], stones[-4:]
+    table, runs = candidates_section(structure_stones, candidates, ks, n, seed)
+    atomic_write_json(cached, {"table": table, "runs": runs})
+    return table, runs
 
 
 if __name__ == "__main__":
