@@ -302,7 +302,9 @@ class AreaTowerFilter(TowerFilter):
     """Beyond the paper: the paper's tower filter, then of the poses it keeps, the one on the
     broadest support (the largest support polygon area; ties at random) instead of one at
     random. The area filter is the one that carries the filter's gain (the ablation,
-    ``results/ablation/``); a tall stack rocks on its narrowest bed."""
+    ``results/ablation/``). It did not lift block towers: 10.40 stones against broad-filter's
+    9.90 on block seed 1 (10 towers each, +0.50, -0.43 to +1.43; ``results/towers-block-design``),
+    and 9.73 over its first 11 towers on block seed 2 against broad-filter's 9.97 over 60."""
 
     name = "broad-area"
 
