@@ -12,10 +12,12 @@ which fell off the course below; see the history of results/speed.md.)
 
     python benchmarks/speed.py [--ks 6,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
     python benchmarks/speed.py --only-long-wall [--long-wall-budget 480]
-    python benchmarks/speed.py --no-candidates --walls N [--long-wall]
+    python benchmarks/speed.py --no-candidates --walls N [--long-wall] [--setting NAME ...]
 
 Prints Markdown tables and writes results/speed.json and results/speed.md (with
 ``--only-long-wall`` results/speed-long-wall.*, with ``--no-candidates`` results/speed-walls.*).
+``--setting`` (repeatable) plans the default walls with those of :data:`SETTINGS` only (default:
+all); each row's speed-up is against ``paper``'s walls of the same seeds, when it is among them.
 The long wall is planned with the fast settings, unreseated and reseated
 (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
 results/speed-runs/ and not run again.
@@ -193,6 +195,37 @@ SETTINGS = {
     "flat, full": lambda base: replace(base, sampler="flat", dynamics="full"),
     # drystack's flat orientations, local dynamics.
     "fast": lambda base: replace(base, sampler="flat", dynamics="local"),
+    # ... and fewer orientations per release position: of the flat sampler's candidates 19-33 %
+    # are accepted (the uniform sampler's 1-4 %), so fewer draws still leave the filter a choice.
+    "fast, 3 per position": lambda base: replace(
+        base, sampler="flat", dynamics="local", orientations_per_position=3
+    ),
+    "fast, 2 per position": lambda base: replace(
+        base, sampler="flat", dynamics="local", orientations_per_position=2
+    ),
+    # ... and cheaper candidates: release heights from the stones' hulls instead of the
+    # engine's rays, and no hold (the rest check), the commit's 2 s stand test being left to
+    # catch a chosen stone that creeps (of the fast wall's accepted candidates 1.7 % failed it).
+    "fast, 3 per position, hull heights, no hold": lambda base: replace(
+        base,
+        sampler="flat",
+        dynamics="local",
+        orientations_per_position=3,
+        release_heights="hulls",
+        hold_steps=0,
+    ),
+    # ... and a candidate given up as soon as it has moved past the accept distance or angle
+    # (not twice them): 70 % of these candidates are rejected as moved, and a stone that has
+    # slid 3 cm or turned 45 deg off its release does not come back.
+    "fast, 3 per position, hull heights, no hold, exit 1x": lambda base: replace(
+        base,
+        sampler="flat",
+        dynamics="local",
+        orientations_per_position=3,
+        release_heights="hulls",
+        hold_steps=0,
+        early_exit_factor=1.0,
+    ),
 }
 
 
@@ -216,7 +249,7 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | N
         config = replace(config, support=SupportConfig(method="contacts"))
     # the settings' hash names the folder, so that a changed default is planned afresh
     key = settings_digest(config.to_json())
-    name = setting.replace(", ", "-")
+    name = setting.replace(", ", "-").replace(" ", "-")
     folder = RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
     done = folder / "result.json"
     if done.exists():
@@ -246,47 +279,66 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | N
     return result
 
 
-def walls_section(seeds, n_stones):
+def walls_section(seeds, n_stones, settings=tuple(SETTINGS)):
     rows, payload = [], []
-    for setting in SETTINGS:
-        res = [plan_one(setting, s, Wall(), n_stones) for s in seeds]
+    runs = {
+        setting: [plan_one(setting, s, Wall(), n_stones) for s in seeds] for setting in settings
+    }
+    paper = runs.get("paper")
+
+    def seconds(res):
+        return sum(r["planning_seconds"] for r in res)
+
+    def per_stone(res):
+        return seconds(res) / max(1, sum(r["stones"] for r in res))
+
+    for setting, res in runs.items():
         payload += res
-        total = sum(r["planning_seconds"] for r in res)
         stones = sum(r["stones"] for r in res)
+        n = Wall().courses
+        courses = np.mean(
+            [r["stones_per_course"] + [0] * (n - len(r["stones_per_course"])) for r in res], axis=0
+        )
         rows.append(
             [
                 setting,
                 len(res),
-                " / ".join("-".join(str(n) for n in r["stones_per_course"]) for r in res),
+                " ".join(f"{c:.1f}" for c in courses),
                 f"{stones / len(res):.1f}",
                 f"{sum(r['verify_passed'] for r in res)}/{len(res)}",
                 f"{sum(r['candidates'] for r in res) / len(res):.0f}",
-                f"{total / len(res):.0f}",
-                f"{total / max(1, stones):.1f}",
+                f"{seconds(res) / len(res):.0f}",
+                f"{per_stone(res):.1f}",
+                f"{seconds(paper) / seconds(res):.1f}x" if paper else "",
+                f"{per_stone(paper) / per_stone(res):.1f}x" if paper else "",
             ]
         )
-    paper = [r for r in payload if r["setting"] == "paper"]
-    fast = [r for r in payload if r["setting"] == "fast"]
-    ratio = sum(r["planning_seconds"] for r in paper) / sum(r["planning_seconds"] for r in fast)
-    per_stone = (
-        sum(r["planning_seconds"] for r in paper) / max(1, sum(r["stones"] for r in paper))
-    ) / (sum(r["planning_seconds"] for r in fast) / max(1, sum(r["stones"] for r in fast)))
+    speedups = {
+        setting: {
+            "per_wall": seconds(paper) / seconds(res),
+            "per_stone": per_stone(paper) / per_stone(res),
+        }
+        for setting, res in runs.items()
+        if paper
+    }
     table = print_table(
         f"The default wall (0.32 m, 4 courses), seeds {seeds[0]}-{seeds[-1]}: paper-faithful vs "
-        f"fast settings (fast is {ratio:.1f}x faster per wall, {per_stone:.1f}x per placed stone)",
+        "fast settings",
         [
             "settings",
             "walls",
-            "stones per course",
+            "mean stones per course",
             "stones/wall",
             "verify",
             "candidates/wall",
             "s/wall",
             "s/stone",
+            "speed-up / wall",
+            "speed-up / stone",
         ],
         rows,
     )
-    return table, {"walls": payload, "speedup_per_wall": ratio, "speedup_per_stone": per_stone}
+    return table, {"walls": payload, "speedups": speedups}
 
 
 def long_wall_section(seed: int, n_stones: int, budget: int):
@@ -351,6 +403,12 @@ def main() -> None:
     )
     ap.add_argument("--stones", type=positive_int, default=24, help="stones per default wall")
     ap.add_argument(
+        "--setting",
+        action="append",
+        choices=list(SETTINGS),
+        help="plan the default walls with this setting (repeatable; default: all of them)",
+    )
+    ap.add_argument(
         "--long-wall-budget",
         type=positive_int,
         default=480,
@@ -367,7 +425,7 @@ def main() -> None:
         tables.append(table)
     if args.walls and not args.only_long_wall:
         seeds = list(range(1, args.walls + 1))
-        table, payload["walls"] = walls_section(seeds, args.stones)
+        table, payload["walls"] = walls_section(seeds, args.stones, args.setting or tuple(SETTINGS))
         tables.append(table)
     if args.long_wall or args.only_long_wall:
         table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget)

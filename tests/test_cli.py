@@ -162,11 +162,14 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
 
     monkeypatch.setattr(planner, "plan_wall", capture)
     args = ["wall", "--generate", "shale:6", "--courses", "1", "--out", str(tmp_path / "w")]
-    for extra in ([], ["--physics-hz", "480"], ["--reseat"]):
+    lean = ["--release-heights", "hulls", "--hold", "0"]
+    for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean):
         with pytest.raises(Stop):
             main([*args, *extra])
-    default, fast, reseated = seen
+    default, fast, reseated, leaner = seen
     assert not default.reseat and reseated.reseat
+    assert default.feasible.release_heights == "rays" and default.feasible.hold_steps == 120
+    assert leaner.feasible.release_heights == "hulls" and leaner.feasible.hold_steps == 0
     assert default.physics == PlannerConfig().physics
     assert fast.physics.timestep_s == 1 / 480
     for name in ("max_settle_steps", "hold_steps", "max_drop_steps"):

@@ -5,7 +5,7 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 from drystack.feasible import FeasibleConfig, Region, feasible_poses, place
-from drystack.geometry import rotation_angle, translation_distance
+from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.physics import World
 
 REGION = Region(-0.01, 0.01, -0.01, 0.01)
@@ -221,7 +221,6 @@ def test_support_margin_of_a_box_is_its_overlap_with_the_box_below():
     import trimesh
 
     from drystack.feasible import _park, support_margins
-    from drystack.geometry import Pose
     from drystack.stones import stone_from_mesh
 
     base = stone_from_mesh(trimesh.creation.box([0.10, 0.10, 0.04]), "base")
@@ -241,7 +240,6 @@ def test_a_screened_run_releases_as_many_candidates_with_better_promised_support
     import trimesh
 
     from drystack.feasible import _park, release_poses, support_margins
-    from drystack.geometry import Pose
     from drystack.stones import stone_from_mesh
 
     stone = shale_stones[1]
@@ -267,3 +265,50 @@ def test_a_screened_run_releases_as_many_candidates_with_better_promised_support
 def test_screen_settings_are_checked():
     with pytest.raises(ValueError, match="screen_factor"):
         FeasibleConfig(screen_factor=0)
+
+
+def test_hull_tops_read_the_structure_as_the_engines_rays_do(shale_stones):
+    import trimesh
+
+    from drystack.feasible import HULL_MARGIN_M, HullTops
+    from drystack.stones import stone_from_mesh
+
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    turn = Rotation.from_euler("xy", [12, -20], degrees=True)
+    with World() as w:
+        w.add_stone(box, Pose((0, 0, 0.02)), static=True)
+        w.add_stone(shale_stones[0], Pose.from_rotation((0.06, 0.0, 0.07), turn), static=True)
+        w.body(shale_stones[1])  # parked: not part of the structure
+        xy = np.random.default_rng(0).uniform(-0.15, 0.15, (1200, 2))
+        rays, hulls = w.heights(xy), HullTops(w)(xy)
+        assert hulls[np.abs(xy).max(axis=1) > 0.12].max() == 0.0  # beside both: bare ground
+        # the box's level top, uncovered by the stone: a margin above the face, as the rays
+        level = (np.abs(xy[:, 0] + 0.015) < 0.02) & (np.abs(xy[:, 1]) < 0.025)
+        assert level.sum() > 5 and np.allclose(hulls[level], 0.04 + HULL_MARGIN_M, atol=1e-6)
+        # where the rays meet the structure the hulls mostly agree, and never read it higher
+        # (the rays meet a stone up to ~1.5 mm outside its grown hull, beside steep faces)
+        hit = rays > 0
+        diff = hulls[hit] - rays[hit]
+        assert hit.sum() > 100 and np.median(np.abs(diff)) < 1e-4 and diff.max() < 1e-4
+
+
+def test_release_heights_from_hulls_release_the_stone_clear_of_the_structure(shale_stones):
+    from drystack.feasible import _park, release_poses
+
+    stone, below = shale_stones[0], shale_stones[2]
+    region = Region(-0.01, 0.01, -0.01, 0.01)
+    config = FeasibleConfig(sampler="flat", orientations_per_position=4)
+    with World() as w:
+        w.add_stone(below, Pose((0, 0, 0.03)), static=True)
+        _park(w, stone)
+        starts = {
+            h: release_poses(
+                w, stone, region, replace(config, release_heights=h), np.random.default_rng(1)
+            )
+            for h in ("rays", "hulls")
+        }
+        dz = np.array([b.p[2] - a.p[2] for a, b in zip(starts["rays"], starts["hulls"])])
+        assert len(dz) == 36 and np.abs(dz).max() < config.clearance_m / 2
+        assert [a.quat_xyzw for a in starts["rays"]] == [b.quat_xyzw for b in starts["hulls"]]
+    with pytest.raises(ValueError, match="release_heights"):
+        FeasibleConfig(release_heights="laser")

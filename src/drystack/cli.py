@@ -291,6 +291,8 @@ def cmd_wall(args) -> int:
             dynamics=args.dynamics,
             reseed=args.reseed,
             screen_factor=args.screen,
+            release_heights=args.release_heights,
+            hold_steps=args.hold,
         ),
         support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
@@ -576,6 +578,21 @@ def build_parser() -> argparse.ArgumentParser:
         choices=("full", "local"),
         default=planner.feasible.dynamics,
         help=f"stones simulated while a candidate settles: all, or those near it (default {planner.feasible.dynamics}; the paper: full)",
+    )
+    wall.add_argument(
+        "--release-heights",
+        choices=("rays", "hulls"),
+        default=planner.feasible.release_heights,
+        help="read the structure under a release from the engine's rays or, about ten times "
+        f"cheaper, the stones' hulls (default {planner.feasible.release_heights})",
+    )
+    wall.add_argument(
+        "--hold",
+        type=non_negative_int,
+        default=planner.feasible.hold_steps,
+        metavar="STEPS",
+        help="rest check: steps of 1/240 s a settled candidate must then stay put (default "
+        f"{planner.feasible.hold_steps}; 0: none, the paper, leaving the commit's stand test)",
     )
     wall.add_argument(
         "--screen",

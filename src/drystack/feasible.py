@@ -61,6 +61,17 @@ class FeasibleConfig:
     released, found a place where the stone stays (it slid or rocked into a nest); it is
     released once more, at that pose (``clearance_m`` above the structure), as a further
     candidate. The paper's test then decides, as for any other candidate.
+
+    ``release_heights``: how the release height reads the structure under the stone. ``rays``
+    casts the engine's rays (about 200 a candidate, some 50-100 us each on the generated
+    stones' hulls); ``hulls`` (beyond the paper) intersects vertical lines with the placed
+    stones' convex parts in numpy, once per run, each part grown by the engine's collision
+    margin (:data:`HULL_MARGIN_M`) as the rays see it over a level face: about a tenth of the
+    cost. The rays are the less exact (the engine casts them as a sub-simplex convex cast): they
+    meet a stone up to ~1.5 mm outside its grown hull beside steep faces, so there the hulls
+    read the structure lower, and never higher. Over a planned wall (150 random releases of
+    three stones) the release heights were 0.06 mm lower than the rays' at the median, 1.5 mm
+    lower at worst and never more than 0.05 mm higher.
     """
 
     grid_step_m: float = 0.01
@@ -92,6 +103,7 @@ class FeasibleConfig:
     screen_factor: int = 1
     screen_gap_m: float = 0.004
     screen_grid_m: float = 0.002
+    release_heights: str = "rays"
 
     STEP_FIELDS = (
         "max_drop_steps",
@@ -124,6 +136,10 @@ class FeasibleConfig:
         if self.grid_step_m <= 0 or self.orientations_per_position < 1:
             raise ValueError(
                 "grid_step_m must be positive and orientations_per_position at least 1"
+            )
+        if self.release_heights not in ("rays", "hulls"):
+            raise ValueError(
+                f"unknown release_heights '{self.release_heights}' (choose from rays, hulls)"
             )
         if self.screen_factor < 1 or self.screen_gap_m < 0 or self.screen_grid_m <= 0:
             raise ValueError(
@@ -522,8 +538,10 @@ def release_poses(
         # the best len(grid) * n draws of the run (ties: the first drawn), in draw order
         keep = np.sort(np.argsort(-margin, kind="stable")[: len(grid) * n])
         rotations, xy = rotations[keep], xy[keep]
+    heights = HullTops(world) if config.release_heights == "hulls" else None
     return [
-        release_pose(world, stone, xy[k], rotations[k], config.clearance_m) for k in range(len(xy))
+        release_pose(world, stone, xy[k], rotations[k], config.clearance_m, heights)
+        for k in range(len(xy))
     ]
 
 
@@ -572,19 +590,88 @@ def _sample(
 
 
 def release_pose(
-    world: World, stone: Stone, xy: np.ndarray, rotation: Rotation, clearance_m: float
+    world: World,
+    stone: Stone,
+    xy: np.ndarray,
+    rotation: Rotation,
+    clearance_m: float,
+    heights: Callable[[np.ndarray], np.ndarray] | None = None,
 ) -> Pose:
     """The release pose of the stone turned by ``rotation`` over ``xy`` (2,): ``clearance_m``
-    above the structure where they come closest (see :func:`release_poses`). The stone must be
-    parked."""
+    above the structure where they come closest (see :func:`release_poses`), its heights read
+    by ``heights`` ((n, 2) positions to (n,) heights; None: the world's rays). The stone must
+    be parked."""
     local = rotation.apply(_surface_probe(stone))
     # Only the lower half can be the lowest over the structure (an upper point would need the
     # structure under it higher by the stone's half thickness): half the rays.
     local = local[local[:, 2] <= np.median(local[:, 2])]
     xy = np.asarray(xy, dtype=float)[:2]
-    below = world.heights(xy[None, :] + local[:, :2])
+    below = (heights or world.heights)(xy[None, :] + local[:, :2])
     z = float(np.max(below - local[:, 2])) + clearance_m
     return Pose.from_rotation([float(xy[0]), float(xy[1]), z], rotation)
+
+
+HULL_MARGIN_M = 0.001
+"""The collision margin PyBullet gives a mesh's convex hulls (its URDF default, 1 mm): the
+engine's rays meet a hull that far outside its faces (measured on a planned wall: a vertical
+ray meets a stone 0.97-1.5 mm above its hull's top, 1 mm over a level face)."""
+
+
+class HullTops:
+    """The structure's top under vertical lines, from its placed stones' convex parts (the
+    shapes the engine collides), each grown by ``margin_m``; as :meth:`World.heights
+    <drystack.physics.World.heights>` (0 on bare ground), without the engine's rays. Read off
+    the world when made: the structure must not move while it is used."""
+
+    def __init__(self, world: World, margin_m: float = HULL_MARGIN_M):
+        self.parts = []
+        for body in world.placed():
+            pose = world.pose(body)
+            turn = pose.rotation.as_matrix()
+            for normals, offsets, points in _part_planes(world.stone_of(body)):
+                n = normals @ turn.T
+                v = points @ turn.T + pose.p
+                # n . x + d <= 0 inside; grown by the margin along every face normal
+                d = offsets - n @ pose.p - margin_m
+                lo, hi = v[:, :2].min(axis=0) - margin_m, v[:, :2].max(axis=0) + margin_m
+                self.parts.append((n, d, lo, hi))
+
+    def __call__(self, xy: np.ndarray) -> np.ndarray:
+        xy = np.asarray(xy, dtype=float).reshape(-1, 2)
+        out = np.zeros(len(xy))
+        for n, d, lo, hi in self.parts:
+            over = np.flatnonzero(np.all((xy >= lo) & (xy <= hi), axis=1))
+            if len(over) == 0:
+                continue
+            # a vertical line (x, y, z) is inside a face's half-space where n_z z <= rhs
+            rhs = -(d + xy[over] @ n[:, :2].T)
+            up, down = n[:, 2] > 1e-9, n[:, 2] < -1e-9
+            top = (rhs[:, up] / n[up, 2]).min(axis=1)
+            inside = np.ones(len(over), dtype=bool)
+            if down.any():
+                inside &= top >= (rhs[:, down] / n[down, 2]).max(axis=1)
+            side = ~(up | down)
+            if side.any():
+                inside &= (rhs[:, side] >= 0).all(axis=1)
+            hit = over[inside]
+            out[hit] = np.maximum(out[hit], top[inside])
+        return out
+
+
+_PART_PLANES: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
+
+
+def _part_planes(stone: Stone) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]]:
+    """Per convex part of ``stone``: its faces' unit normals (F, 3) and offsets (F,) (n . x + d
+    <= 0 inside) and its vertices, in the stone's frame; kept per mesh."""
+    planes = _PART_PLANES.get(stone.content_hash)
+    if planes is None:
+        planes = []
+        for part in stone.parts:
+            eq = ConvexHull(part).equations
+            planes.append((eq[:, :3], eq[:, 3], np.asarray(part, dtype=float)))
+        _PART_PLANES[stone.content_hash] = planes
+    return planes
 
 
 def support_margins(

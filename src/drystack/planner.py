@@ -304,6 +304,8 @@ class PlannerConfig:
             del d["stone_order"]
         if not d["reseat"]:
             del d["reseat"]
+        if d["feasible"]["release_heights"] == "rays":
+            del d["feasible"]["release_heights"]
         if d["feasible"]["screen_factor"] == 1:
             for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):
                 del d["feasible"][k]
