@@ -18,8 +18,8 @@ Prints Markdown tables and writes results/speed.json and results/speed.md (with
 ``--only-long-wall`` results/speed-long-wall.*, with ``--no-candidates`` results/speed-walls.*).
 ``--setting`` (repeatable) plans the default walls with those of :data:`SETTINGS` only (default:
 all); each row's speed-up is against ``paper``'s walls of the same seeds, when it is among them.
-The long wall is planned with the fast settings, unreseated and reseated
-(:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
+The long wall is planned with the fast settings, unreseated and reseated, and reseated with the
+cheapest candidates (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
 results/speed-runs/ and not run again.
 """
 
@@ -372,7 +372,11 @@ def long_wall_section(seed: int, n_stones: int, budget: int):
     return table, runs
 
 
-LONG_WALL_SETTINGS = ("fast", "fast" + RESEATED)
+LONG_WALL_SETTINGS = (
+    "fast",
+    "fast" + RESEATED,
+    "fast, 3 per position, hull heights, no hold, exit 1x" + RESEATED,
+)
 
 
 def main() -> None:
