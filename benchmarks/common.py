@@ -7,6 +7,7 @@ import importlib.metadata
 import itertools
 import json
 import platform
+import shlex
 import sys
 import time
 from pathlib import Path
@@ -212,7 +213,7 @@ def write_result(name: str, payload: dict, table: str) -> Path:
         # plans the same wall on the same machine and libraries, not across them
         "libraries": {name: _version(name) for name in RESULT_LIBRARIES},
         "date": time.strftime("%Y-%m-%d %H:%M:%S"),
-        "command": " ".join(["python", *sys.argv]),
+        "command": shlex.join(["python", *sys.argv]),
     }
     path = atomic_write_json(RESULTS / f"{name}.json", {"meta": meta, **payload})
     atomic_write_text(RESULTS / f"{name}.md", table + "\n\nCommand: `" + meta["command"] + "`\n")

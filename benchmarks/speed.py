@@ -195,7 +195,7 @@ SETTINGS = {
     "flat, full": lambda base: replace(base, sampler="flat", dynamics="full"),
     # drystack's flat orientations, local dynamics.
     "fast": lambda base: replace(base, sampler="flat", dynamics="local"),
-    # ... and fewer orientations per release position: of the flat sampler's candidates 19-33 %
+    # ... and fewer orientations per release position: of the flat sampler's candidates 16-23 %
     # are accepted (the uniform sampler's 1-4 %), so fewer draws still leave the filter a choice.
     "fast, 3 per position": lambda base: replace(
         base, sampler="flat", dynamics="local", orientations_per_position=3
@@ -390,7 +390,7 @@ def main() -> None:
         "--walls", type=non_negative_int, default=2, help="default walls per setting (0: none)"
     )
     ap.add_argument(
-        "--long-wall", action="store_true", help="also plan the 1 m, 6-course wall (two settings)"
+        "--long-wall", action="store_true", help="also plan the 1 m, 6-course wall (three settings)"
     )
     only = ap.add_mutually_exclusive_group()
     only.add_argument(

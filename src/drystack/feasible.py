@@ -67,11 +67,15 @@ class FeasibleConfig:
     stones' hulls); ``hulls`` (beyond the paper) intersects vertical lines with the placed
     stones' convex parts in numpy, once per run, each part grown by the engine's collision
     margin (:data:`HULL_MARGIN_M`) as the rays see it over a level face: about a tenth of the
-    cost. The rays are the less exact (the engine casts them as a sub-simplex convex cast): they
-    meet a stone up to ~1.5 mm outside its grown hull beside steep faces, so there the hulls
-    read the structure lower, and never higher. Over a planned wall (150 random releases of
-    three stones) the release heights were 0.06 mm lower than the rays' at the median, 1.5 mm
-    lower at worst and never more than 0.05 mm higher.
+    cost. The two differ at a stone's edges. The rays (the engine casts them as a sub-simplex
+    convex cast) meet a stone up to ~1.7 mm outside its grown hull beside steep faces, so a
+    line there can read a stone lower by its whole height; and faces grown flat meet above the
+    engine's rounded margin at sharp edges and points, so there the hulls read higher (0.35 mm
+    in a scene of shale stones, 6 mm over the point of a steep pyramid). A release height is
+    the highest of some 200 lines under the stone: over a planned wall (150 random releases of
+    three stones) they were 0.06 mm lower than the rays' at the median, 1.5 mm lower at worst
+    and at most 0.05 mm higher. Only Algorithm 1's releases read it; the tower planner's local
+    search and execution's corrected releases read the rays.
     """
 
     grid_step_m: float = 0.01
@@ -788,8 +792,9 @@ def feasible_poses(
         starts = [starts[i] for i in np.sort(rng.choice(len(starts), releases, replace=False))]
     run = evaluate_starts(world, stone, starts, config, progress, pool)
     if config.reseed and run.settled:
+        heights = HullTops(world) if config.release_heights == "hulls" else None
         again = [
-            release_pose(world, stone, p.p[:2], p.rotation, config.clearance_m)
+            release_pose(world, stone, p.p[:2], p.rotation, config.clearance_m, heights)
             for _, p in run.settled
         ]
         second = evaluate_starts(world, stone, again, config, pool=pool)
