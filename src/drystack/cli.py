@@ -293,6 +293,7 @@ def cmd_wall(args) -> int:
             screen_factor=args.screen,
             release_heights=args.release_heights,
             hold_steps=args.hold,
+            early_exit_factor=args.early_exit,
         ),
         support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
@@ -593,6 +594,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="STEPS",
         help="rest check: steps of 1/240 s a settled candidate must then stay put (default "
         f"{planner.feasible.hold_steps}; 0: none, the paper, leaving the commit's stand test)",
+    )
+    wall.add_argument(
+        "--early-exit",
+        type=positive_float,
+        default=planner.feasible.early_exit_factor,
+        metavar="F",
+        help="give a candidate up once it has moved F times the accept distance or angle "
+        f"(default {planner.feasible.early_exit_factor:g}; 1: as soon as it has moved past them)",
     )
     wall.add_argument(
         "--screen",
