@@ -187,6 +187,14 @@ def candidates_section(structure_stones, candidates, ks, n, seed):
     return table, payload
 
 
+def _fast(base: FeasibleConfig, **more) -> FeasibleConfig:
+    """``base`` with drystack's flat orientations and local dynamics, and ``more``."""
+    return replace(base, sampler="flat", dynamics="local", **more)
+
+
+CHEAP = {"orientations_per_position": 3, "release_heights": "hulls", "hold_steps": 0}
+"""The cheaper candidates of the fastest settings."""
+
 SETTINGS = {
     # The paper's Algorithm 1: uniform orientations, every placed stone simulated (and, in
     # plan_one, the support polygon of contact points).
@@ -194,37 +202,20 @@ SETTINGS = {
     # drystack's flat orientations, every placed stone simulated.
     "flat, full": lambda base: replace(base, sampler="flat", dynamics="full"),
     # drystack's flat orientations, local dynamics.
-    "fast": lambda base: replace(base, sampler="flat", dynamics="local"),
+    "fast": lambda base: _fast(base),
     # ... and fewer orientations per release position: of the flat sampler's candidates 16-23 %
     # are accepted (the uniform sampler's 1-4 %), so fewer draws still leave the filter a choice.
-    "fast, 3 per position": lambda base: replace(
-        base, sampler="flat", dynamics="local", orientations_per_position=3
-    ),
-    "fast, 2 per position": lambda base: replace(
-        base, sampler="flat", dynamics="local", orientations_per_position=2
-    ),
+    "fast, 3 per position": lambda base: _fast(base, orientations_per_position=3),
+    "fast, 2 per position": lambda base: _fast(base, orientations_per_position=2),
     # ... and cheaper candidates: release heights from the stones' hulls instead of the
     # engine's rays, and no hold (the rest check), the commit's 2 s stand test being left to
     # catch a chosen stone that creeps (of the fast wall's accepted candidates 1.7 % failed it).
-    "fast, 3 per position, hull heights, no hold": lambda base: replace(
-        base,
-        sampler="flat",
-        dynamics="local",
-        orientations_per_position=3,
-        release_heights="hulls",
-        hold_steps=0,
-    ),
+    "fast, 3 per position, hull heights, no hold": lambda base: _fast(base, **CHEAP),
     # ... and a candidate given up as soon as it has moved past the accept distance or angle
     # (not twice them): 70 % of these candidates are rejected as moved, and a stone that has
     # slid 3 cm or turned 45 deg off its release does not come back.
-    "fast, 3 per position, hull heights, no hold, exit 1x": lambda base: replace(
-        base,
-        sampler="flat",
-        dynamics="local",
-        orientations_per_position=3,
-        release_heights="hulls",
-        hold_steps=0,
-        early_exit_factor=1.0,
+    "fast, 3 per position, hull heights, no hold, exit 1x": lambda base: _fast(
+        base, **CHEAP, early_exit_factor=1.0
     ),
 }
 

@@ -63,7 +63,7 @@ class FeasibleConfig:
     candidate. The paper's test then decides, as for any other candidate.
 
     ``release_heights``: how the release height reads the structure under the stone. ``rays``
-    casts the engine's rays (about 200 a candidate, some 50-100 us each on the generated
+    casts the engine's rays (about 200 a candidate, some 50-110 us each on the generated
     stones' hulls); ``hulls`` (beyond the paper) intersects vertical lines with the placed
     stones' convex parts in numpy, once per run, each part grown by the engine's collision
     margin (:data:`HULL_MARGIN_M`) as the rays see it over a level face: about a tenth of the
