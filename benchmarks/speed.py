@@ -218,6 +218,18 @@ SETTINGS = {
         base, **CHEAP, early_exit_factor=1.0
     ),
 }
+PLANNER_SETTINGS = {
+    # ... and a placement given up after three stones in a row found no feasible pose at all
+    # (PlannerConfig.max_empty_trials)
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": (
+        "fast, 3 per position, hull heights, no hold, exit 1x",
+        {"max_empty_trials": 3},
+    ),
+}
+"""Settings that are another's feasible settings with planner settings changed: name: (the
+other's name, PlannerConfig fields)."""
+for _name, (_like, _) in PLANNER_SETTINGS.items():
+    SETTINGS[_name] = SETTINGS[_like]
 
 
 RESEATED = ", reseated"
@@ -233,6 +245,7 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | N
         feasible=SETTINGS[setting.removesuffix(RESEATED)](base.feasible),
         max_candidates_per_placement=budget,
         reseat=reseat,
+        **PLANNER_SETTINGS.get(setting.removesuffix(RESEATED), (None, {}))[1],
     )
     if (
         setting.removesuffix(RESEATED) == "paper"

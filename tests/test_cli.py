@@ -162,7 +162,16 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
 
     monkeypatch.setattr(planner, "plan_wall", capture)
     args = ["wall", "--generate", "shale:6", "--courses", "1", "--out", str(tmp_path / "w")]
-    lean = ["--release-heights", "hulls", "--hold", "0", "--early-exit", "1"]
+    lean = [
+        "--release-heights",
+        "hulls",
+        "--hold",
+        "0",
+        "--early-exit",
+        "1",
+        "--give-up-after",
+        "3",
+    ]
     for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean):
         with pytest.raises(Stop):
             main([*args, *extra])
@@ -171,6 +180,7 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
     assert default.feasible.release_heights == "rays" and default.feasible.hold_steps == 120
     assert leaner.feasible.release_heights == "hulls" and leaner.feasible.hold_steps == 0
     assert default.feasible.early_exit_factor == 2.0 and leaner.feasible.early_exit_factor == 1.0
+    assert default.max_empty_trials is None and leaner.max_empty_trials == 3
     assert default.physics == PlannerConfig().physics
     assert fast.physics.timestep_s == 1 / 480
     for name in ("max_settle_steps", "hold_steps", "max_drop_steps"):

@@ -101,6 +101,33 @@ def test_a_candidate_budget_stops_a_placement_after_the_trial_that_spends_it(sha
     assert trials(1) and all(t == (1, True) for t in trials(1))
 
 
+def test_a_placement_gives_up_after_as_many_stones_in_a_row_without_a_pose(
+    shale_stones, monkeypatch
+):
+    from dataclasses import replace
+
+    from drystack.planner import WallPlanner
+
+    real = WallPlanner._candidates
+
+    def first_only(self, stone, poses, course, role):
+        # the first stone of each placement finds its poses, the others none
+        found = real(self, stone, poses, course, role)
+        return found if not self.records[-1].trials else []
+
+    monkeypatch.setattr(WallPlanner, "_candidates", first_only)
+
+    def trials(k):
+        config = replace(CONFIG, max_trials=5, max_empty_trials=k)
+        plan = plan_wall(shale_stones, WALL, _RefuseAll(), config, seed=4)
+        return [(len(r["trials"]), r.get("gave_up", False)) for r in plan.metrics["placements"]]
+
+    assert trials(None) and all(t == (5, False) for t in trials(None))
+    # one stone with poses, then two without: the placement stops before the fourth
+    assert trials(2) and all(t == (3, True) for t in trials(2))
+    assert "max_empty_trials" not in PlannerConfig().to_json()
+
+
 def test_a_failed_commit_check_is_recorded_by_name(shale_stones):
     from dataclasses import replace
 

@@ -297,6 +297,7 @@ def cmd_wall(args) -> int:
         ),
         support=SupportConfig(method=args.support),
         max_trials=args.max_trials,
+        max_empty_trials=args.give_up_after,
         load_test_weights=args.load_test,
         max_commits=args.max_commits,
         tilt_test_deg=args.tilt_test,
@@ -754,6 +755,13 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=planner.max_trials,
         help="stones tried per placement (Algorithm 3)",
+    )
+    wall.add_argument(
+        "--give-up-after",
+        type=positive_int,
+        metavar="K",
+        help="stop a placement once K stones in a row found no feasible pose at all "
+        "(default: never)",
     )
     wall.add_argument(
         "--budget-candidates",

@@ -231,7 +231,15 @@ class PlannerConfig:
 
     A placement stops trying further stones once it has released ``max_candidates_per_placement``
     candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
-    keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed."""
+    keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed.
+    With ``max_empty_trials`` k (beyond the paper; None: off) it also stops once k stones in a
+    row found no feasible pose in the target at all (the placement's record says ``gave_up``):
+    in the fastest settings of ``benchmarks/speed.py`` 330 of the 472 trials of failed
+    placements over 10 default walls found none, and of the placements that succeeded 6 of 119
+    did so after three such trials in a row. With 3 those settings planned the 10 walls 1.2x
+    faster (65 s a wall against 80), with 10.8 stones a wall against 11.9 and 9 of 10 verifying
+    against 10 (``results/speed-walls.md``): a corner given up leaves its course short. Off by
+    default."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -256,6 +264,7 @@ class PlannerConfig:
     load_test_offset: float = 0.35
     max_candidates_per_placement: int | None = None
     max_seconds_per_placement: float | None = None
+    max_empty_trials: int | None = None
     level_courses: bool = True
     fit_bin_m: float = 0.002
     bed_margin_m: float = 0.02
@@ -304,6 +313,8 @@ class PlannerConfig:
             del d["stone_order"]
         if not d["reseat"]:
             del d["reseat"]
+        if d["max_empty_trials"] is None:
+            del d["max_empty_trials"]
         if d["feasible"]["release_heights"] == "rays":
             del d["feasible"]["release_heights"]
         if d["feasible"]["screen_factor"] == 1:
@@ -322,6 +333,7 @@ class PlacementRecord:
     trials: list[dict] = field(default_factory=list)
     step: Step | None = None
     budget_exhausted: bool = False
+    gave_up: bool = False
     line_m: float | None = None
     need_m: float | None = None
     span_m: float | None = None
@@ -434,6 +446,7 @@ class WallPlanner:
                     "placed": r.step.stone if r.step else None,
                     "trials": r.trials,
                     "budget_exhausted": r.budget_exhausted,
+                    **({"gave_up": True} if r.gave_up else {}),
                     "line_m": r.line_m,
                     "need_m": r.need_m,
                     "span_m": r.span_m,
@@ -667,10 +680,13 @@ class WallPlanner:
             record.line_m, record.need_m, record.span_m = line, need, span
             if span is not None:
                 context = replace(context, closing_gap_m=gap)
-        spent, t0 = 0, time.perf_counter()
+        spent, t0, empty = 0, time.perf_counter(), 0
         for trial, stone in enumerate(order, start=1):
             if self._over_budget(spent, time.perf_counter() - t0):
                 record.budget_exhausted = True
+                break
+            if self.config.max_empty_trials is not None and empty >= self.config.max_empty_trials:
+                record.gave_up = True
                 break
             run_rng = np.random.default_rng(self.rng.integers(2**63))
             run = feasible_poses(
@@ -690,6 +706,7 @@ class WallPlanner:
                 "failed_checks": {},
             }
             record.trials.append(trace)
+            empty = 0 if candidates else empty + 1
             pool = list(candidates)
             for _ in range(self.config.max_commits):
                 if decision.index is None:
