@@ -194,6 +194,7 @@ def _fast(base: FeasibleConfig, **more) -> FeasibleConfig:
 
 CHEAP = {"orientations_per_position": 3, "release_heights": "hulls", "hold_steps": 0}
 """The cheaper candidates of the fastest settings."""
+EXIT_1X = {**CHEAP, "early_exit_factor": 1.0}
 
 SETTINGS = {
     # The paper's Algorithm 1: uniform orientations, every placed stone simulated (and, in
@@ -214,22 +215,20 @@ SETTINGS = {
     # ... and a candidate given up as soon as it has moved past the accept distance or angle
     # (not twice them): 70 % of these candidates are rejected as moved, and a stone that has
     # slid 3 cm or turned 45 deg off its release does not come back.
-    "fast, 3 per position, hull heights, no hold, exit 1x": lambda base: _fast(
-        base, **CHEAP, early_exit_factor=1.0
-    ),
-}
-PLANNER_SETTINGS = {
+    "fast, 3 per position, hull heights, no hold, exit 1x": lambda base: _fast(base, **EXIT_1X),
     # ... and a placement given up after three stones in a row found no feasible pose at all
-    # (PlannerConfig.max_empty_trials)
-    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": (
-        "fast, 3 per position, hull heights, no hold, exit 1x",
-        {"max_empty_trials": 3},
+    # (PLANNER_FIELDS)
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": lambda base: (
+        _fast(base, **EXIT_1X)
     ),
 }
-"""Settings that are another's feasible settings with planner settings changed: name: (the
-other's name, PlannerConfig fields)."""
-for _name, (_like, _) in PLANNER_SETTINGS.items():
-    SETTINGS[_name] = SETTINGS[_like]
+PLANNER_FIELDS = {
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {
+        "max_empty_trials": 3
+    },
+}
+"""The :class:`~drystack.planner.PlannerConfig` fields a setting changes, beside its feasible
+settings (:data:`SETTINGS`)."""
 
 
 RESEATED = ", reseated"
@@ -245,7 +244,7 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | N
         feasible=SETTINGS[setting.removesuffix(RESEATED)](base.feasible),
         max_candidates_per_placement=budget,
         reseat=reseat,
-        **PLANNER_SETTINGS.get(setting.removesuffix(RESEATED), (None, {}))[1],
+        **PLANNER_FIELDS.get(setting.removesuffix(RESEATED), {}),
     )
     if (
         setting.removesuffix(RESEATED) == "paper"
