@@ -74,8 +74,9 @@ class FeasibleConfig:
     in a scene of shale stones, 6 mm over the point of a steep pyramid). A release height is
     the highest of some 200 lines under the stone: over a planned wall (150 random releases of
     three stones) they were 0.06 mm lower than the rays' at the median, 1.5 mm lower at worst
-    and at most 0.05 mm higher. Only Algorithm 1's releases read it; the tower planner's local
-    search and execution's corrected releases read the rays.
+    and at most 0.05 mm higher. Only Algorithm 1's release heights read it; the support screen's
+    height map, the tower planner's local search and execution's corrected releases read the
+    rays.
     """
 
     grid_step_m: float = 0.01
