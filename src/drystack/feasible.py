@@ -387,11 +387,8 @@ def _moved_far(start: Pose, now: Pose, config: FeasibleConfig, factor: float) ->
 
 
 def _is_slow(world: World, body: int, config: FeasibleConfig) -> bool:
-    v, w = world.velocity(body)
-    return bool(
-        np.linalg.norm(v) < config.settle_speed_m_s
-        and np.linalg.norm(w) < config.settle_angular_rad_s
-    )
+    v, w = world.speeds(body)
+    return v < config.settle_speed_m_s and w < config.settle_angular_rad_s
 
 
 def drop_and_settle(

@@ -6,6 +6,7 @@ SciPy's :class:`~scipy.spatial.transform.Rotation` does the rotation maths.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -86,12 +87,22 @@ class Pose:
 
 def translation_distance(a: Pose, b: Pose) -> float:
     """Distance between the positions of two poses, m."""
-    return float(np.linalg.norm(a.p - b.p))
+    return math.dist(a.position, b.position)
 
 
 def rotation_angle(a: Pose, b: Pose) -> float:
-    """Angle of the rotation between two orientations, rad, in [0, pi]."""
-    return float((a.rotation.inv() * b.rotation).magnitude())
+    """Angle of the rotation between two orientations, rad, in [0, pi].
+
+    The relative rotation conj(a) * b in plain floats, as SciPy's ``magnitude`` reads it
+    (2 atan2(|xyz|, |w|)): the planner asks this of every settling candidate, and two
+    :class:`~scipy.spatial.transform.Rotation` objects cost some 20 times as much."""
+    ax, ay, az, aw = a.quat_xyzw
+    bx, by, bz, bw = b.quat_xyzw
+    w = aw * bw + ax * bx + ay * by + az * bz
+    x = aw * bx - ax * bw - ay * bz + az * by
+    y = aw * by - ay * bw - az * bx + ax * bz
+    z = aw * bz - az * bw - ax * by + ay * bx
+    return 2.0 * math.atan2(math.sqrt(x * x + y * y + z * z), abs(w))
 
 
 @dataclass(frozen=True)

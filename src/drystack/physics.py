@@ -10,6 +10,7 @@ kept off the user's terminal.
 from __future__ import annotations
 
 import importlib
+import math
 from dataclasses import dataclass
 from pathlib import Path
 from types import ModuleType
@@ -82,6 +83,7 @@ def engine_friction(coefficient: float) -> float:
 
 
 PARK_ORIGIN_M = np.array([1000.0, 1000.0, 10.0])
+_PARK_ORIGIN = tuple(float(v) for v in PARK_ORIGIN_M)
 PARK_SPACING_M = 1.0
 
 
@@ -376,7 +378,8 @@ class World:
         self.set_pose(body, self._park_pose(index))
 
     def is_parked(self, body: int) -> bool:
-        return bool(np.linalg.norm(self.pose(body).p - PARK_ORIGIN_M) < 500.0)
+        p, _ = self.pb.getBasePositionAndOrientation(body, physicsClientId=self.client)
+        return math.dist(p, _PARK_ORIGIN) < 500.0
 
     def placed(self) -> list[int]:
         """Stone bodies that are in the scene (not parked), in creation order."""
@@ -399,6 +402,11 @@ class World:
         """(linear m/s, angular rad/s), each (3,), in the world frame."""
         v, w = self.pb.getBaseVelocity(body, physicsClientId=self.client)
         return np.array(v), np.array(w)
+
+    def speeds(self, body: int) -> tuple[float, float]:
+        """(linear m/s, angular rad/s): the magnitudes of :meth:`velocity`, in plain floats."""
+        v, w = self.pb.getBaseVelocity(body, physicsClientId=self.client)
+        return math.hypot(*v), math.hypot(*w)
 
     def zero_velocity(self, body: int) -> None:
         self.pb.resetBaseVelocity(body, [0, 0, 0], [0, 0, 0], physicsClientId=self.client)
