@@ -19,7 +19,7 @@ Prints Markdown tables and writes results/speed.json and results/speed.md (with
 ``--setting`` (repeatable) plans the default walls with those of :data:`SETTINGS` only (default:
 all); each row's speed-up is against ``paper``'s walls of the same seeds, when it is among them.
 The long wall is planned with the fast settings, unreseated and reseated, and reseated with the
-cheapest candidates (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
+cheapest candidates, with and without giving placements up (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
 results/speed-runs/ and not run again.
 """
 
@@ -195,6 +195,8 @@ def _fast(base: FeasibleConfig, **more) -> FeasibleConfig:
 CHEAP = {"orientations_per_position": 3, "release_heights": "hulls", "hold_steps": 0}
 """The cheaper candidates of the fastest settings."""
 EXIT_1X = {**CHEAP, "early_exit_factor": 1.0}
+HEADERS = {"flat_yaw_deg": 90.0, "flat_yaw_spread_deg": 15.0}
+"""Stones laid as headers, their longest extent across the wall (y) within 15 deg."""
 
 SETTINGS = {
     # The paper's Algorithm 1: uniform orientations, every placed stone simulated (and, in
@@ -221,11 +223,33 @@ SETTINGS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": lambda base: (
         _fast(base, **EXIT_1X)
     ),
+    # ... or after five: of the placements of the exit-1x row that succeeded, 6 of 119 did so
+    # after three stones in a row without a pose
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty": lambda base: (
+        _fast(base, **EXIT_1X)
+    ),
+    # ... exit 1x, with the stones laid as headers: the longest extent within 15 deg of across
+    # the wall (a mason's "length into the wall"), where any yaw lays most of them along it and
+    # the upper courses' candidates fall off the wall's faces.
+    "fast, 3 per position, hull heights, no hold, exit 1x, headers": lambda base: _fast(
+        base, **EXIT_1X, **HEADERS
+    ),
+    # ... exit 1x, and a middle stone below the top course kept only in poses whose top lies
+    # within 10 mm of the course's line (PLANNER_FIELDS): of the exit-1x walls' third-course
+    # middles half lay 16 mm or more below their corners' tops, and the top course's stones
+    # fell into those dips and off the wall.
+    "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": lambda base: _fast(
+        base, **EXIT_1X
+    ),
 }
 PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {
         "max_empty_trials": 3
     },
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty": {
+        "max_empty_trials": 5
+    },
+    "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": {"max_dip_m": 0.01},
 }
 """The :class:`~drystack.planner.PlannerConfig` fields a setting changes, beside its feasible
 settings (:data:`SETTINGS`)."""
@@ -379,6 +403,7 @@ LONG_WALL_SETTINGS = (
     "fast",
     "fast" + RESEATED,
     "fast, 3 per position, hull heights, no hold, exit 1x" + RESEATED,
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty" + RESEATED,
 )
 
 
@@ -393,7 +418,7 @@ def main() -> None:
         "--walls", type=non_negative_int, default=2, help="default walls per setting (0: none)"
     )
     ap.add_argument(
-        "--long-wall", action="store_true", help="also plan the 1 m, 6-course wall (three settings)"
+        "--long-wall", action="store_true", help="also plan the 1 m, 6-course wall (four settings)"
     )
     only = ap.add_mutually_exclusive_group()
     only.add_argument(

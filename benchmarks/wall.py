@@ -9,7 +9,7 @@ already in results/wall-runs/ are not planned again.
                               [--plan-drift MM] [--max-trials N] [--level on|off]
                               [--fresh-stand S] [--joints tight|loose] [--inward through|side]
                               [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
-                              [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG]
+                              [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG] [--yaw DEG]
                               [--course-retries N] [--max-tilt DEG] [--screen F]
                               [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
 
@@ -32,7 +32,8 @@ that many cm^2 for the next course (``PlannerConfig.min_bed_m2``; 0: off), ``--r
 the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt_stand_s``; 0: off),
 ``--orientations N`` releases N orientations per position (``FeasibleConfig.orientations_per_position``),
 ``--yaw-spread DEG`` turns each stone's longest axis to within DEG of the wall's (stretchers;
-``FeasibleConfig.flat_yaw_spread_deg``, 180: any yaw), ``--course-retries N`` lets the planner go
+``FeasibleConfig.flat_yaw_spread_deg``, 180: any yaw), or of ``--yaw DEG`` from it (90:
+headers, across the wall; ``FeasibleConfig.flat_yaw_deg``), ``--course-retries N`` lets the planner go
 back a course up to N times when a course is left short (``PlannerConfig.course_retries``),
 ``--max-tilt DEG`` keeps below the top course only poses whose thinnest extent is within DEG of
 vertical (``PlannerConfig.max_bed_tilt_deg``), ``--screen F`` draws F times the orientations
@@ -87,6 +88,7 @@ def settings(
     rebuilt_s: float | None = None,
     orientations: int | None = None,
     yaw_spread: float | None = None,
+    yaw: float | None = None,
     course_retries: int | None = None,
     max_tilt: float | None = None,
     screen: int | None = None,
@@ -129,6 +131,7 @@ def settings(
         config.feasible, name, "orientations_per_position", orientations, "-orient{}"
     )
     feasible, name = _override(feasible, name, "flat_yaw_spread_deg", yaw_spread, "-yaw{:g}")
+    feasible, name = _override(feasible, name, "flat_yaw_deg", yaw, "-yawto{:g}")
     feasible, name = _override(feasible, name, "screen_factor", screen, "-screen{}")
     config = replace(config, feasible=feasible)
     config, name = _override(config, name, "course_retries", course_retries, "-retries{}")
@@ -240,6 +243,7 @@ def main() -> None:
     ap.add_argument("--rebuilt-stand", type=non_negative_float, default=None, metavar="S")
     ap.add_argument("--orientations", type=positive_int, default=None, metavar="N")
     ap.add_argument("--yaw-spread", type=non_negative_float, default=None, metavar="DEG")
+    ap.add_argument("--yaw", type=float, default=None, metavar="DEG")
     ap.add_argument("--course-retries", type=non_negative_int, default=None, metavar="N")
     ap.add_argument("--max-tilt", type=non_negative_float, default=None, metavar="DEG")
     ap.add_argument("--screen", type=positive_int, default=None, metavar="F")
@@ -264,6 +268,7 @@ def main() -> None:
         args.rebuilt_stand,
         args.orientations,
         args.yaw_spread,
+        args.yaw,
         args.course_retries,
         args.max_tilt,
         args.screen,

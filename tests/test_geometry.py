@@ -17,6 +17,21 @@ def test_pose_inverse_and_multiply_compose_to_identity():
     assert rotation_angle(ident, Pose()) < 1e-9
 
 
+def test_rotation_angle_and_distance_agree_with_scipy_and_numpy():
+    rng = np.random.default_rng(3)
+    for k in range(300):
+        a = Pose.from_rotation(rng.normal(size=3), Rotation.random(random_state=k))
+        # small turns (down to 1e-6 rad), where a formula through arccos loses its digits, and
+        # any turn up to a half turn
+        turn = Rotation.from_rotvec(rng.normal(size=3) * 10 ** rng.uniform(-6, 0.5))
+        b = Pose.from_rotation(rng.normal(size=3), turn * a.rotation)
+        expected = (a.rotation.inv() * b.rotation).magnitude()
+        assert abs(rotation_angle(a, b) - expected) < 1e-12
+        assert abs(rotation_angle(a, b) - rotation_angle(b, a)) < 1e-12
+        assert abs(translation_distance(a, b) - np.linalg.norm(a.p - b.p)) < 1e-12
+    assert rotation_angle(a, a) == 0.0  # the products cancel exactly
+
+
 def test_pose_json_round_trip_and_canonical_sign():
     p = Pose.from_arrays([1, 2, 3], [0, 0, 0, -1])
     assert p.quat_xyzw[3] == 1.0

@@ -60,6 +60,20 @@ def test_filter_4_applies_to_middle_stones_only():
     assert no_corners.sizes["X_F4"] == 2
 
 
+def test_filter_4_with_a_lowest_top_drops_middles_that_dip_below_it():
+    # tops 0.03, 0.05, 0.07 (com + 0.02); corners' CoMs at 0.045: the first two are lower
+    cs = [cand(z=0.01), cand(z=0.03), cand(z=0.05)]
+    corners = (0.045, 0.045)
+    paper = WallFilter().choose(cs, PlacementContext("middle", corner_heights_m=corners), RNG)
+    assert paper.sizes["X_F4"] == 2
+    ctx = PlacementContext("middle", corner_heights_m=corners, min_top_m=0.045)
+    d = WallFilter().choose(cs, ctx, RNG)
+    assert d.sizes["X_F4"] == 1 and d.index == 1
+    # corners are not held to it
+    corner = WallFilter().choose(cs, PlacementContext("corner", min_top_m=0.1), RNG)
+    assert corner.sizes["X_F4"] == 3
+
+
 def test_filter_5_keeps_interlocking_at_least_the_mean():
     cs = [cand(inter=1), cand(inter=2), cand(inter=3)]
     d = WallFilter().choose(cs, PlacementContext("middle"), RNG)

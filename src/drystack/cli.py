@@ -287,6 +287,7 @@ def cmd_wall(args) -> int:
             PlannerConfig().feasible,
             sampler=args.sampler,
             orientations_per_position=args.orientations,
+            flat_yaw_deg=args.yaw,
             flat_yaw_spread_deg=args.yaw_spread,
             dynamics=args.dynamics,
             reseed=args.reseed,
@@ -570,10 +571,17 @@ def build_parser() -> argparse.ArgumentParser:
         help="orientations per release position",
     )
     wall.add_argument(
+        "--yaw",
+        type=float,
+        default=planner.feasible.flat_yaw_deg,
+        help="flat and resting samplers: the direction of a stone's longest extent, degrees from "
+        "the wall's (0: stretchers, along the wall; 90: headers, across it), within --yaw-spread",
+    )
+    wall.add_argument(
         "--yaw-spread",
         type=float,
         default=planner.feasible.flat_yaw_spread_deg,
-        help="flat and resting samplers: stones within this many degrees of the wall's direction (180: any yaw)",
+        help="flat and resting samplers: stones within this many degrees of --yaw (180: any yaw)",
     )
     wall.add_argument(
         "--dynamics",

@@ -239,7 +239,18 @@ class PlannerConfig:
     did so after three such trials in a row. With 3 those settings planned the 10 walls 1.2x
     faster (65 s a wall against 80), with 10.8 stones a wall against 11.9 and 9 of 10 verifying
     against 10 (``results/speed-walls.md``): a corner given up leaves its course short. Off by
-    default."""
+    default.
+
+    With ``max_dip_m`` (beyond the paper; None: off) and ``level_courses``, Filter 4 also drops
+    a middle stone's poses (below the top course) whose top lies more than ``max_dip_m`` below
+    the course's line: of the third-course middles of the fastest settings' ten default walls,
+    half had their tops 16 mm or more below their corners' (the first two courses' at most 15
+    mm), and a top course released over such a wall (seed 1 of the header walls, its third
+    course full) found 3 of 162 and 6 of 378 candidates staying: the rest fell off, 12 cm down
+    to the ground, most across the wall. Off by default: with 10 mm the same ten walls built
+    3.8 / 3.6 / 2.0 / 0.4 stones per course against 4.1 / 4.0 / 3.1 / 0.7 (9 of 10 verifying
+    against 10; ``benchmarks/speed.py``, setting ``dip 10 mm``): a middle that may not dip is
+    a middle not laid, in the first courses too."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -282,9 +293,12 @@ class PlannerConfig:
     reserve_top_stones: int = 0
     stone_order: str = "random"
     reseat: bool = False
+    max_dip_m: float | None = None
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
+        if self.max_dip_m is not None and self.max_dip_m < 0:
+            raise ValueError("max_dip_m must not be negative")
 
     def at_rate(self, hz: float) -> PlannerConfig:
         """These settings with the engine stepped at ``hz`` a second
@@ -315,6 +329,8 @@ class PlannerConfig:
             del d["reseat"]
         if d["max_empty_trials"] is None:
             del d["max_empty_trials"]
+        if d["max_dip_m"] is None:
+            del d["max_dip_m"]
         if d["feasible"]["release_heights"] == "rays":
             del d["feasible"]["release_heights"]
         if d["feasible"]["screen_factor"] == 1:
@@ -658,6 +674,14 @@ class WallPlanner:
             corner_heights_m=tuple(p.com[2] for p in self._course(course) if p.role == "corner"),
             course_line_m=line,
             min_bed_m2=self.config.min_bed_m2 if 0 < course < self.wall.courses - 1 else None,
+            min_top_m=(
+                line - self.config.max_dip_m
+                if line is not None
+                and self.config.max_dip_m is not None
+                and role == "middle"
+                and course < self.wall.courses - 1
+                else None
+            ),
         )
         # Line 3 of Algorithm 3: a random stone (or, broad-first, the broadest); each stone is
         # tried at most once per placement.

@@ -52,7 +52,9 @@ class PlacementContext:
     :attr:`~drystack.planner.PlannerConfig.level_courses`), and the gap (x-range, m) the
     stone is to close, if it is the last of its course (None: not known), and the least bed
     (m^2, :func:`~drystack.features.bed_area`) a pose must offer the course above (None: no
-    such limit; see :attr:`~drystack.planner.PlannerConfig.min_bed_m2`)."""
+    such limit; see :attr:`~drystack.planner.PlannerConfig.min_bed_m2`), and the lowest top (m)
+    Filter 4 lets a middle stone have (None: no such limit; see
+    :attr:`~drystack.planner.PlannerConfig.max_dip_m`)."""
 
     role: str
     course: int = 0
@@ -60,6 +62,7 @@ class PlacementContext:
     course_line_m: float | None = None
     closing_gap_m: tuple[float, float] | None = None
     min_bed_m2: float | None = None
+    min_top_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -178,7 +181,10 @@ class WallFilter(Policy):
             if context.role == "corner" or not context.corner_heights_m:
                 return np.ones(len(idx), dtype=bool)
             limit = float(np.mean(context.corner_heights_m))
-            return np.array([f[i].com[2] < limit for i in idx], dtype=bool)
+            keep = np.array([f[i].com[2] < limit for i in idx], dtype=bool)
+            if context.min_top_m is not None:  # beyond the paper: and not far below the line
+                keep &= np.array([f[i].top_height_m >= context.min_top_m for i in idx], dtype=bool)
+            return keep
         # Filter 5: interlocking at least the mean over the set before it
         return at_least_mean(np.array([f[i].interlocking for i in idx], dtype=float))
 
