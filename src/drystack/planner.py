@@ -236,10 +236,11 @@ class PlannerConfig:
     row found no feasible pose in the target at all (the placement's record says ``gave_up``):
     in the fastest settings of ``benchmarks/speed.py`` 330 of the 472 trials of failed
     placements over 10 default walls found none, and of the placements that succeeded 6 of 119
-    did so after three such trials in a row. With 3 those settings planned the 10 walls 1.2x
-    faster (65 s a wall against 80), with 10.8 stones a wall against 11.9 and 9 of 10 verifying
-    against 10 (``results/speed-walls.md``): a corner given up leaves its course short. Off by
-    default.
+    did so after three such trials in a row. With 3 those settings planned the 10 walls 1.3x
+    faster (46 s a wall against 62), with 10.8 stones a wall against 11.9 and 9 of 10 verifying
+    against 10: a corner given up leaves its course short; with 5, 1.2x faster (53 s), with 11.3
+    stones and all 10 verifying, 5.5x faster than the paper's settings (10.7 stones, 9 of 10;
+    ``results/speed-walls.md``). Off by default.
 
     With ``max_dip_m`` (beyond the paper; None: off) and ``level_courses``, Filter 4 also drops
     a middle stone's poses (below the top course) whose top lies more than ``max_dip_m`` below
