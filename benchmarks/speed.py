@@ -198,6 +198,12 @@ EXIT_1X = {**CHEAP, "early_exit_factor": 1.0}
 HEADERS = {"flat_yaw_deg": 90.0, "flat_yaw_spread_deg": 15.0}
 """Stones laid as headers, their longest extent across the wall (y) within 15 deg."""
 
+
+def _exit_1x(base: FeasibleConfig) -> FeasibleConfig:
+    """The fastest candidates (the settings below that differ in the planner's fields only)."""
+    return _fast(base, **EXIT_1X)
+
+
 SETTINGS = {
     # The paper's Algorithm 1: uniform orientations, every placed stone simulated (and, in
     # plan_one, the support polygon of contact points).
@@ -217,17 +223,13 @@ SETTINGS = {
     # ... and a candidate given up as soon as it has moved past the accept distance or angle
     # (not twice them): 70 % of these candidates are rejected as moved, and a stone that has
     # slid 3 cm or turned 45 deg off its release does not come back.
-    "fast, 3 per position, hull heights, no hold, exit 1x": lambda base: _fast(base, **EXIT_1X),
+    "fast, 3 per position, hull heights, no hold, exit 1x": _exit_1x,
     # ... and a placement given up after three stones in a row found no feasible pose at all
     # (PLANNER_FIELDS)
-    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": lambda base: (
-        _fast(base, **EXIT_1X)
-    ),
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": _exit_1x,
     # ... or after five: of the placements of the exit-1x row that succeeded, 6 of 119 did so
     # after three stones in a row without a pose
-    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty": lambda base: (
-        _fast(base, **EXIT_1X)
-    ),
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty": _exit_1x,
     # ... exit 1x, with the stones laid as headers: the longest extent within 15 deg of across
     # the wall (a mason's "length into the wall"), where any yaw lays most of them along it and
     # the upper courses' candidates fall off the wall's faces.
@@ -235,12 +237,10 @@ SETTINGS = {
         base, **EXIT_1X, **HEADERS
     ),
     # ... exit 1x, and a middle stone below the top course kept only in poses whose top lies
-    # within 10 mm of the course's line (PLANNER_FIELDS): of the exit-1x walls' third-course
-    # middles half lay 16 mm or more below their corners' tops, and the top course's stones
-    # fell into those dips and off the wall.
-    "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": lambda base: _fast(
-        base, **EXIT_1X
-    ),
+    # no more than 10 mm below the course's line (PLANNER_FIELDS): of the exit-1x walls'
+    # third-course middles half lay 16 mm or more below their corners' tops, and the top
+    # course's stones fell into those dips and off the wall.
+    "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": _exit_1x,
 }
 PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {

@@ -150,3 +150,13 @@ def test_filter_1_asks_for_a_bed_only_when_told_to():
     assert WallFilter().choose(cs, PlacementContext("middle"), RNG).sizes["X_F1"] == 2
     with pytest.raises(ValueError, match="beds"):  # features measured without their beds
         WallFilter().choose([cand(bed=None)], PlacementContext("middle", min_bed_m2=0.0005), RNG)
+
+
+def test_max_dip_is_recorded_only_when_set_and_must_be_a_length():
+    from drystack.planner import PlannerConfig
+
+    assert "max_dip_m" not in PlannerConfig().to_json()  # old settings' hashes unchanged
+    assert PlannerConfig(max_dip_m=0.01).to_json()["max_dip_m"] == 0.01
+    for bad in (-0.001, float("nan")):
+        with pytest.raises(ValueError):
+            PlannerConfig(max_dip_m=bad)

@@ -1,7 +1,8 @@
 """Poses, rigid transforms and the planar geometry the features need.
 
 Conventions: SI units, z up, quaternions stored as ``quat_xyzw`` (PyBullet's and ROS's order);
-SciPy's :class:`~scipy.spatial.transform.Rotation` does the rotation maths.
+SciPy's :class:`~scipy.spatial.transform.Rotation` does the rotation maths, but for
+:func:`rotation_angle`, which the candidate loop asks for at every check, in plain floats.
 """
 
 from __future__ import annotations

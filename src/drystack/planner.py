@@ -251,7 +251,8 @@ class PlannerConfig:
     to the ground, most across the wall. Off by default: with 10 mm the same ten walls built
     3.8 / 3.6 / 2.0 / 0.4 stones per course against 4.1 / 4.0 / 3.1 / 0.7 (9 of 10 verifying
     against 10; ``benchmarks/speed.py``, setting ``dip 10 mm``): a middle that may not dip is
-    a middle not laid, in the first courses too."""
+    a middle not laid, in the first courses too. Like the rest of Filter 4 it does not apply in
+    a course with no corner stone placed."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -298,8 +299,8 @@ class PlannerConfig:
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
-        if self.max_dip_m is not None and self.max_dip_m < 0:
-            raise ValueError("max_dip_m must not be negative")
+        if self.max_dip_m is not None and not self.max_dip_m >= 0:
+            raise ValueError("max_dip_m must be a length of 0 or more")
 
     def at_rate(self, hz: float) -> PlannerConfig:
         """These settings with the engine stepped at ``hz`` a second
