@@ -540,7 +540,7 @@ def release_poses(
         # the best len(grid) * n draws of the run (ties: the first drawn), in draw order
         keep = np.sort(np.argsort(-margin, kind="stable")[: len(grid) * n])
         rotations, xy = rotations[keep], xy[keep]
-    heights = HullTops(world) if config.release_heights == "hulls" else None
+    heights = _release_heights(world, config)
     return [
         release_pose(world, stone, xy[k], rotations[k], config.clearance_m, heights)
         for k in range(len(xy))
@@ -658,6 +658,11 @@ class HullTops:
             hit = over[inside]
             out[hit] = np.maximum(out[hit], top[inside])
         return out
+
+
+def _release_heights(world: World, config: FeasibleConfig) -> HullTops | None:
+    """What reads the release heights of ``config`` (None: the world's rays)."""
+    return HullTops(world) if config.release_heights == "hulls" else None
 
 
 _PART_PLANES: dict[str, list[tuple[np.ndarray, np.ndarray, np.ndarray]]] = {}
@@ -790,7 +795,7 @@ def feasible_poses(
         starts = [starts[i] for i in np.sort(rng.choice(len(starts), releases, replace=False))]
     run = evaluate_starts(world, stone, starts, config, progress, pool)
     if config.reseed and run.settled:
-        heights = HullTops(world) if config.release_heights == "hulls" else None
+        heights = _release_heights(world, config)
         again = [
             release_pose(world, stone, p.p[:2], p.rotation, config.clearance_m, heights)
             for _, p in run.settled
