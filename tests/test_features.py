@@ -4,7 +4,13 @@ import trimesh
 from shapes import extruded
 
 from drystack.feasible import FeasibleConfig, FeasiblePose, drop_and_settle
-from drystack.features import bed_area, pose_features, slopes_inward, top_surface
+from drystack.features import (
+    bed_area,
+    pose_features,
+    slopes_inward,
+    support_margin,
+    top_surface,
+)
 from drystack.geometry import Pose
 from drystack.physics import World
 from drystack.stones import stone_from_mesh
@@ -50,6 +56,23 @@ def test_box_on_box_has_the_area_and_normal_of_its_base():
     assert f.thrust_alignment == pytest.approx(1.0, abs=1e-3)
     assert f.interlocking == 1 and not f.touches_ground
     assert f.top_slope_rad == pytest.approx(0.0, abs=1e-3)
+    # resting on its whole 6 x 4 cm base: the CoM is 2 cm inside the long edges
+    assert f.support_margin_m == pytest.approx(0.02, abs=1e-3)
+
+
+def test_support_margin_is_the_plumb_lines_distance_inside_the_support_seen_from_above():
+    # a 6 x 4 cm rectangle of points at varied heights (seen from above: their heights do not
+    # matter)
+    rect = np.array(
+        [[0, 0, 0.0], [0.06, 0, 0.01], [0.06, 0.04, 0.0], [0, 0.04, 0.02], [0.03, 0.02, 0]]
+    )
+    assert support_margin(rect, (0.03, 0.02, 0.05)) == pytest.approx(0.02)
+    assert support_margin(rect, (0.05, 0.02, 0.05)) == pytest.approx(0.01)  # 1 cm from x = 0.06
+    assert support_margin(rect, (0.07, 0.02, 0.05)) == pytest.approx(-0.01)  # outside: negative
+    # a ridge (points on a line) or too few points span no area
+    ridge = np.array([[0, 0, 0.0], [0.03, 0, 0.0], [0.06, 0, 0.01]])
+    assert support_margin(ridge, (0.03, 0.0, 0.05)) is None
+    assert support_margin(rect[:2], (0.03, 0.0, 0.05)) is None
 
 
 def test_off_centre_support_lowers_the_thrust_alignment():
@@ -67,6 +90,7 @@ def test_off_centre_support_lowers_the_thrust_alignment():
         f = pose_features(top, fp, ground=w.ground, placed_com={b: w.pose(b).p})
     assert f.touches_ground and f.interlocking == 1
     assert f.thrust_alignment < 0.99
+    assert f.support_margin_m is not None and f.support_margin_m > 0
 
 
 def test_wedge_has_its_top_slope_and_downhill_direction():

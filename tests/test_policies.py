@@ -5,7 +5,7 @@ from drystack.features import Features
 from drystack.policies import Candidate, PlacementContext, RandomPolicy, WallFilter
 
 
-def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True, x_range=None, bed=0.0):
+def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True, x_range=None, bed=0.0, margin=None):
     f = Features(
         com=(0.0, 0.0, z),
         support_area_m2=area,
@@ -23,6 +23,7 @@ def cand(align=1.0, area=0.001, z=0.02, inter=1, inward=True, x_range=None, bed=
         left_height_m=None,
         right_height_m=None,
         bed_area_m2=bed,
+        support_margin_m=margin,
     )
     return Candidate(None, f, inward, x_range)
 
@@ -160,3 +161,17 @@ def test_max_dip_is_recorded_only_when_set_and_must_be_a_length():
     for bad in (-0.001, float("nan")):
         with pytest.raises(ValueError):
             PlannerConfig(max_dip_m=bad)
+
+
+def test_the_margin_filter_keeps_margins_at_least_the_mean_and_drops_poses_without_one():
+    order = ("inward", "thrust", "area", "margin", "height", "interlock")
+    # margins 0.004, 0.012, 0.014 (mean 0.01) and one support spanning no area
+    cs = [cand(margin=0.004), cand(margin=0.012), cand(margin=None), cand(margin=0.014)]
+    d = WallFilter(filters=order).choose(cs, PlacementContext("middle"), RNG)
+    assert d.sizes["X_F3"] == 4 and d.sizes["X_F4"] == 2 and d.index in (1, 3)
+    # not applied unless named: the paper's filters keep all four
+    assert WallFilter().choose(cs, PlacementContext("middle"), RNG).sizes["X_F5"] == 4
+    none = WallFilter(filters=order).choose([cand(), cand()], PlacementContext("middle"), RNG)
+    assert none.sizes["X_F4"] == 0 and none.index is None
+    with pytest.raises(ValueError, match="unknown wall filters"):
+        WallFilter(filters=("inward", "rocking"))

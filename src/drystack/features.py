@@ -20,6 +20,11 @@ Definitions the paper leaves open, closed here (DESIGN.md):
   hull's points within a small gap of the plane. A ridge or a peak whose faces slope more than
   20 deg offers none, however level its faces average out to (the top surface above reads such
   a ridge as flat); on a shallower ridge it is the larger face.
+- *Support margin* (beyond the paper): how far the CoM's plumb line lies inside the support
+  points' convex hull seen from above (the least distance to its edge; negative outside, None
+  with fewer than three points spanning an area): a load put on the stone off its CoM tips it
+  once the centre of the weights leaves that hull, so a stone resting on a ridge along the
+  wall has area but no margin across it.
 """
 
 from __future__ import annotations
@@ -65,6 +70,7 @@ class Features:
     left_height_m: float | None
     right_height_m: float | None
     bed_area_m2: float | None = None
+    support_margin_m: float | None = None
 
     def to_json(self) -> dict:
         d = asdict(self)
@@ -111,6 +117,23 @@ def bed_area(
             continue
         best = max(best, float(area))
     return best
+
+
+def support_margin(points, com) -> float | None:
+    """The support margin (m) of a stone with centre of mass ``com`` resting on ``points``
+    (n, 3): the distance from the CoM's plumb line to the edge of the points' convex hull seen
+    from above, positive inside, negative outside; None when the points span no area."""
+    pts = np.asarray(points, dtype=float).reshape(-1, 3)[:, :2]
+    if len(pts) < 3:
+        return None
+    try:
+        hull = ConvexHull(pts)
+    except QhullError:  # collinear or coincident points
+        return None
+    # rows [nx, ny, c] with unit n and n . p + c <= 0 inside: -(n . p + c) is the distance in
+    return float(
+        -(hull.equations[:, :2] @ np.asarray(com, dtype=float)[:2] + hull.equations[:, 2]).max()
+    )
 
 
 def slopes_inward(
@@ -168,7 +191,8 @@ def pose_features(
         if world is None:
             raise ValueError("geometric support features need the world (pass world=)")
         structure = world_structure(world, world.body_of(stone.id))
-        poly = support_patch(stone, fp.pose, structure, ground=ground, config=support).polygon
+        patch = support_patch(stone, fp.pose, structure, ground=ground, config=support)
+        poly, pts = patch.polygon, patch.points
     else:
         pts = np.array([c.point for c in fp.contacts]) if fp.contacts else np.zeros((0, 3))
         poly = support_polygon(pts)
@@ -208,4 +232,5 @@ def pose_features(
         left_height_m=None if left_com is None else float(com[2] - left_com[2]),
         right_height_m=None if right_com is None else float(com[2] - right_com[2]),
         bed_area_m2=bed_area(stone, fp.pose) if bed else None,
+        support_margin_m=support_margin(pts, com),
     )

@@ -97,6 +97,11 @@ WALL_FILTERS = ("inward", "thrust", "area", "height", "interlock")
 |n . v| >= the mean, support area >= the mean over all stable poses, a non-corner stone lower than
 the course's corners, interlocking >= the mean."""
 
+EXTRA_WALL_FILTERS = ("margin",)
+"""Wall filters beyond the paper, which a :class:`WallFilter` applies where its ``filters`` name
+them: ``margin``, a support margin (:func:`~drystack.features.support_margin`) at least the mean
+over the set before it (a pose with no margin, its support spanning no area, fails)."""
+
 
 class WallFilter(Policy):
     """The paper's hierarchical filter for walls (Filters 1-5 of Section 3.2.2).
@@ -119,7 +124,7 @@ class WallFilter(Policy):
     def __init__(self, relax: bool = False, filters: tuple[str, ...] = WALL_FILTERS):
         if isinstance(filters, str) or len(set(filters)) != len(filters):
             raise ValueError("filters: a sequence of distinct filter names")
-        unknown = set(filters) - set(WALL_FILTERS)
+        unknown = set(filters) - set(WALL_FILTERS) - set(EXTRA_WALL_FILTERS)
         if unknown:
             raise ValueError(f"unknown wall filters: {', '.join(sorted(unknown))}")
         self.relax = relax
@@ -184,6 +189,13 @@ class WallFilter(Policy):
             keep = np.array([f[i].com[2] < limit for i in idx], dtype=bool)
             if context.min_top_m is not None:  # beyond the paper: and not far below the line
                 keep &= np.array([f[i].top_height_m >= context.min_top_m for i in idx], dtype=bool)
+            return keep
+        if name == "margin":  # beyond the paper: support margin at least the mean
+            m = np.array([f[i].support_margin_m for i in idx], dtype=float)  # None: nan
+            has = ~np.isnan(m)
+            keep = np.zeros(len(idx), dtype=bool)
+            if has.any():
+                keep[has] = at_least_mean(m[has])
             return keep
         # Filter 5: interlocking at least the mean over the set before it
         return at_least_mean(np.array([f[i].interlocking for i in idx], dtype=float))
