@@ -29,6 +29,7 @@ import argparse
 import json
 import time
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 from common import RESULTS, build_columns, print_table, settings_digest, write_result
@@ -241,6 +242,10 @@ SETTINGS = {
     # third-course middles half lay 16 mm or more below their corners' tops, and the top
     # course's stones fell into those dips and off the wall.
     "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": _exit_1x,
+    # ... give up after 5 empty, and the first course laid as headers (PLANNER_FIELDS): a
+    # footing of stones across the wall, the courses above laid along it as before
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers": _exit_1x,
 }
 PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {
@@ -250,6 +255,8 @@ PLANNER_FIELDS = {
         "max_empty_trials": 5
     },
     "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": {"max_dip_m": 0.01},
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers": {"max_empty_trials": 5, "header_courses": (0,)},
 }
 """The :class:`~drystack.planner.PlannerConfig` fields a setting changes, beside its feasible
 settings (:data:`SETTINGS`)."""
@@ -259,25 +266,35 @@ RESEATED = ", reseated"
 """A setting's name with this after it: the same settings with ``PlannerConfig.reseat``."""
 
 
-def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | None = None) -> dict:
-    """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
+def wall_config(setting: str, budget: int | None = None) -> PlannerConfig:
+    """The planner's settings of the named setting (:data:`SETTINGS`, :data:`PLANNER_FIELDS`,
+    :data:`RESEATED`), with a budget of candidates per placement."""
     base = PlannerConfig()
-    reseat = setting.endswith(RESEATED)
+    setting, reseat = setting.removesuffix(RESEATED), setting.endswith(RESEATED)
     config = replace(
         base,
-        feasible=SETTINGS[setting.removesuffix(RESEATED)](base.feasible),
+        feasible=SETTINGS[setting](base.feasible),
         max_candidates_per_placement=budget,
         reseat=reseat,
-        **PLANNER_FIELDS.get(setting.removesuffix(RESEATED), {}),
+        **PLANNER_FIELDS.get(setting, {}),
     )
-    if (
-        setting.removesuffix(RESEATED) == "paper"
-    ):  # the paper's support polygon: the engine's contact points
+    if setting == "paper":  # the paper's support polygon: the engine's contact points
         config = replace(config, support=SupportConfig(method="contacts"))
-    # the settings' hash names the folder, so that a changed default is planned afresh
-    key = settings_digest(config.to_json())
+    return config
+
+
+def run_folder(setting: str, seed: int, wall: Wall, budget: int | None = None) -> Path:
+    """Where one wall of ``setting`` is kept: named by a hash of its settings, so that a
+    changed default is planned afresh."""
+    key = settings_digest(wall_config(setting, budget).to_json())
     name = setting.replace(", ", "-").replace(" ", "-")
-    folder = RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
+    return RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
+
+
+def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | None = None) -> dict:
+    """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
+    config = wall_config(setting, budget)
+    folder = run_folder(setting, seed, wall, budget)
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())
@@ -404,6 +421,8 @@ LONG_WALL_SETTINGS = (
     "fast" + RESEATED,
     "fast, 3 per position, hull heights, no hold, exit 1x" + RESEATED,
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty" + RESEATED,
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers" + RESEATED,
 )
 
 

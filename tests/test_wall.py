@@ -1,6 +1,7 @@
 """The wall planner end to end, on a short one-course wall (a few seconds per plan)."""
 
 import json
+from dataclasses import replace
 from types import SimpleNamespace
 
 import numpy as np
@@ -659,3 +660,38 @@ def test_reseated_placements_see_the_structure_as_the_plan_has_it(shale_stones, 
     unreseated, plan = off_plan(CONFIG)
     assert max(unreseated) > 1e-6 and "max_reseated_m" not in plan.metrics
     assert "reseat" not in CONFIG.to_json() and replace(CONFIG, reseat=True).to_json()["reseat"]
+
+
+def test_a_header_course_lays_its_stones_across_the_wall(shale_stones):
+    """The first course as headers: every stone's longest extent across the wall (y), where
+    stretchers (the same settings, yaw 0 within 0) lie along it."""
+    stretchers = replace(
+        CONFIG, feasible=replace(CONFIG.feasible, flat_yaw_deg=0.0, flat_yaw_spread_deg=0.0)
+    )
+    headers = replace(stretchers, header_courses=(0,))
+    assert headers.feasible_for(1) == stretchers.feasible
+    # within 15 deg of across, or within the spread asked if narrower
+    any_yaw = replace(CONFIG, header_courses=(0,)).feasible_for(0)
+    assert (any_yaw.flat_yaw_deg, any_yaw.flat_yaw_spread_deg) == (90.0, 15.0)
+    assert headers.feasible_for(0).flat_yaw_spread_deg == 0.0
+    assert "header_courses" not in stretchers.to_json()
+    assert json.loads(json.dumps(headers.to_json()))["header_courses"] == [0]
+    with pytest.raises(ValueError, match="header_courses"):
+        PlannerConfig(header_courses=(-1,))
+
+    def across_deg(plan):
+        out = []
+        for s in plan.steps:
+            v = np.vstack(plan.stones[s.stone].parts)
+            axis = np.eye(3)[np.argmax(np.ptp(v, axis=0))]  # longest extent, stone frame
+            d = s.pose.rotation.apply(axis)
+            out.append(np.degrees(np.arctan2(abs(d[0]), abs(d[1]))))  # 0: across the wall
+        return np.array(out)
+
+    laid = {
+        name: plan_wall(shale_stones, WALL, config=cfg, seed=4)
+        for name, cfg in (("stretchers", stretchers), ("headers", headers))
+    }
+    assert all(len(p.steps) >= 2 for p in laid.values())
+    assert (across_deg(laid["headers"]) < 35).all()
+    assert (across_deg(laid["stretchers"]) > 55).all()

@@ -43,3 +43,13 @@ def non_negative_int(text: str) -> int:
     if v < 0:
         raise argparse.ArgumentTypeError(f"expected a whole number >= 0, got {text}")
     return v
+
+
+def course_numbers(text: str) -> tuple[int, ...]:
+    """Course numbers, 1 for the first, comma-separated ("1" or "1,3"); "" for none."""
+    if not text.strip():
+        return ()
+    numbers = tuple(positive_int(part.strip()) for part in text.split(","))
+    if len(set(numbers)) != len(numbers):
+        raise argparse.ArgumentTypeError(f"a course is named twice in '{text}'")
+    return tuple(sorted(numbers))

@@ -28,7 +28,13 @@ from rich.progress import (
 from rich.table import Table
 
 from drystack import __version__
-from drystack.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
+from drystack.argtypes import (
+    course_numbers,
+    non_negative_float,
+    non_negative_int,
+    positive_float,
+    positive_int,
+)
 from drystack.errors import DrystackError, DrystackWarning
 
 console = Console()
@@ -279,6 +285,9 @@ def cmd_wall(args) -> int:
         )
     except ValueError as e:
         raise DrystackError(str(e)) from None
+    beyond = [c for c in args.header_courses if c > wall.courses]
+    if beyond:
+        raise DrystackError(f"--header-courses {beyond[0]}: the wall has {wall.courses} courses")
     stones = load_stones(args)
     out.mkdir(parents=True, exist_ok=True)
     stones = stage_stones(stones, out)
@@ -316,6 +325,7 @@ def cmd_wall(args) -> int:
         max_bed_tilt_deg=args.max_bed_tilt,
         stone_order=args.stone_order,
         reseat=args.reseat,
+        header_courses=tuple(c - 1 for c in args.header_courses),
     )
     config = config.at_rate(args.physics_hz)  # the same settings at the default rate
     policy = WALL_POLICIES[args.policy]()
@@ -763,6 +773,14 @@ def build_parser() -> argparse.ArgumentParser:
         type=positive_int,
         default=planner.max_trials,
         help="stones tried per placement (Algorithm 3)",
+    )
+    wall.add_argument(
+        "--header-courses",
+        type=course_numbers,
+        default=(),
+        metavar="LIST",
+        help="courses (1 the first, e.g. 1 or 1,3) laid as headers: each stone's longest extent "
+        "across the wall, within 15 deg, whatever --yaw says (default: none)",
     )
     wall.add_argument(
         "--give-up-after",

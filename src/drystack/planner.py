@@ -41,6 +41,9 @@ if TYPE_CHECKING:
 
 Progress = Callable[[int, int, str], None]
 
+HEADER_YAW_SPREAD_DEG = 15.0
+"""How far a header's longest extent may turn from across the wall (``header_courses``)."""
+
 
 @dataclass(frozen=True)
 class PlannerConfig:
@@ -252,7 +255,19 @@ class PlannerConfig:
     3.8 / 3.6 / 2.0 / 0.4 stones per course against 4.1 / 4.0 / 3.1 / 0.7 (9 of 10 verifying
     against 10; ``benchmarks/speed.py``, setting ``dip 10 mm``): a middle that may not dip is
     a middle not laid, in the first courses too. Like the rest of Filter 4 it does not apply in
-    a course with no corner stone placed."""
+    a course with no corner stone placed.
+
+    With ``header_courses`` (beyond the paper; empty: off) the courses named (0 the first) are
+    laid as headers: their stones are released with the longest extent within
+    :data:`HEADER_YAW_SPREAD_DEG` of across the wall (:meth:`feasible_for`; narrower if the
+    sampler's own spread is), the other courses as the sampler has them. A mason's footing of
+    stones laid into the wall. Measured with the fastest verifying settings of
+    ``benchmarks/speed.py`` (give up after 5 empty), the first course as headers: 4.8 / 4.2 /
+    2.6 / 1.3 stones per course over the ten default walls, 9 of 10 verifying, against 4.1 / 4.0 /
+    2.3 / 0.9 and 10 of 10 with any yaw, in 1.4x the time a wall (setting ``first course
+    headers``, ``results/speed-walls.md``). Laying every course as headers instead
+    (``drystack wall --yaw 90 --yaw-spread 15``) built 4.8 / 4.8 / 3.2 / 0.5 with 7 of 10
+    verifying. Off by default: with the third course as headers too the ten walls built 4.8 / 4.2 / 2.5 / 0.4, 9 of 10 verifying (a one-off run of the same settings)."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -296,11 +311,25 @@ class PlannerConfig:
     stone_order: str = "random"
     reseat: bool = False
     max_dip_m: float | None = None
+    header_courses: tuple[int, ...] = ()
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
         if self.max_dip_m is not None and not self.max_dip_m >= 0:
             raise ValueError("max_dip_m must be a length of 0 or more")
+        if any(not isinstance(c, int) or c < 0 for c in self.header_courses):
+            raise ValueError("header_courses: course indices, 0 for the first")
+
+    def feasible_for(self, course: int) -> FeasibleConfig:
+        """Algorithm 1's settings for a placement in ``course`` (0: the first): those of
+        :attr:`feasible`, with a header course's stones turned across the wall."""
+        if course not in self.header_courses:
+            return self.feasible
+        return replace(
+            self.feasible,
+            flat_yaw_deg=90.0,
+            flat_yaw_spread_deg=min(self.feasible.flat_yaw_spread_deg, HEADER_YAW_SPREAD_DEG),
+        )
 
     def at_rate(self, hz: float) -> PlannerConfig:
         """These settings with the engine stepped at ``hz`` a second
@@ -333,6 +362,8 @@ class PlannerConfig:
             del d["max_empty_trials"]
         if d["max_dip_m"] is None:
             del d["max_dip_m"]
+        if not d["header_courses"]:
+            del d["header_courses"]
         if d["feasible"]["release_heights"] == "rays":
             del d["feasible"]["release_heights"]
         if d["feasible"]["screen_factor"] == 1:
@@ -716,7 +747,7 @@ class WallPlanner:
                 break
             run_rng = np.random.default_rng(self.rng.integers(2**63))
             run = feasible_poses(
-                self.world, stone, region, self.config.feasible, run_rng, pool=self.pool
+                self.world, stone, region, self.config.feasible_for(course), run_rng, pool=self.pool
             )
             candidates = self._candidates(stone, run.poses, course, role)
             decision = self.policy.choose(candidates, context, self.rng)
@@ -803,7 +834,7 @@ class WallPlanner:
         dt = cfg.physics.timestep_s
         before = world.save_state()
         try:
-            out = place(world, stone, chosen.pose, cfg.feasible)
+            out = place(world, stone, chosen.pose, cfg.feasible_for(course))
             if (
                 out.pose != chosen.pose.pose
             ):  # the replay is exact; if not, the engine changed under us
