@@ -100,7 +100,10 @@ the course's corners, interlocking >= the mean."""
 EXTRA_WALL_FILTERS = ("margin",)
 """Wall filters beyond the paper, which a :class:`WallFilter` applies where its ``filters`` name
 them: ``margin``, a support margin (:func:`~drystack.features.support_margin`) at least the mean
-over the set before it (a pose with no margin, its support spanning no area, fails)."""
+over the set before it (a pose with no margin, its support spanning no area, fails). Not among
+the planner's defaults: after Filter 3, with the fastest verifying settings of
+``benchmarks/speed.py``, four default walls built 4.0 / 3.5 / 2.5 / 1.0 stones per course and two
+failed verify (the same walls without it: 4.0 / 4.0 / 2.0 / 0.25, all verifying)."""
 
 
 class WallFilter(Policy):
