@@ -260,14 +260,16 @@ class PlannerConfig:
     With ``header_courses`` (beyond the paper; empty: off) the courses named (0 the first) are
     laid as headers: their stones are released with the longest extent within
     :data:`HEADER_YAW_SPREAD_DEG` of across the wall (:meth:`feasible_for`; narrower if the
-    sampler's own spread is), the other courses as the sampler has them. A mason's footing of
+    sampler's own spread is), the other courses as the sampler has them: a mason's footing of
     stones laid into the wall. Measured with the fastest verifying settings of
     ``benchmarks/speed.py`` (give up after 5 empty), the first course as headers: 4.8 / 4.2 /
-    2.6 / 1.3 stones per course over the ten default walls, 9 of 10 verifying, against 4.1 / 4.0 /
-    2.3 / 0.9 and 10 of 10 with any yaw, in 1.4x the time a wall (setting ``first course
+    2.6 / 1.3 stones per course over the ten default walls, 9 of 10 verifying, in 78 s a wall,
+    against 4.1 / 4.0 / 2.3 / 0.9, 10 of 10 and 53 s with any yaw (setting ``first course
     headers``, ``results/speed-walls.md``). Laying every course as headers instead
     (``drystack wall --yaw 90 --yaw-spread 15``) built 4.8 / 4.8 / 3.2 / 0.5 with 7 of 10
-    verifying. Off by default: with the third course as headers too the ten walls built 4.8 / 4.2 / 2.5 / 0.4, 9 of 10 verifying (a one-off run of the same settings)."""
+    verifying, and the first and third courses 4.8 / 4.2 / 2.5 / 0.4 with 9 of 10 (a one-off run
+    of the same settings). Off by default: the demo wall (seed 3, the default settings) built
+    5 / 4 / 4 / 1 with it against 5 / 4 / 4 / 3 without."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
