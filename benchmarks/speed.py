@@ -13,21 +13,29 @@ which fell off the course below; see the history of results/speed.md.)
     python benchmarks/speed.py [--ks 6,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
     python benchmarks/speed.py --only-long-wall [--long-wall-budget 480]
     python benchmarks/speed.py --no-candidates --walls N [--long-wall] [--setting NAME ...]
+        [--runs speed-runs-DIR] [--name NAME]
 
 Prints Markdown tables and writes results/speed.json and results/speed.md (with
-``--only-long-wall`` results/speed-long-wall.*, with ``--no-candidates`` results/speed-walls.*).
+``--only-long-wall`` results/speed-long-wall.*, with ``--no-candidates`` results/speed-walls.*;
+with ``--name`` results/NAME.*). The default walls are planned seed by seed, each seed with
+every setting, so that the machine's drifting speed falls on all of them alike.
 ``--setting`` (repeatable) plans the default walls with those of :data:`SETTINGS` only (default:
 all); each row's speed-up is against ``paper``'s walls of the same seeds, when it is among them.
 The long wall is planned with the fast settings, unreseated and reseated, and reseated with the
 cheapest candidates, with and without giving placements up (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
-results/speed-runs/ and not run again.
+results/speed-runs/ (``--runs``) and not run again. A setting's name with ``, N workers`` after it
+plans its walls with a pool of N processes evaluating each placement's candidates: the same
+walls, in less time on a machine with N cores (time those alone: a second process on the
+other core slows both).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import re
 import time
+from contextlib import nullcontext
 from dataclasses import replace
 from pathlib import Path
 
@@ -38,6 +46,7 @@ from drystack.argtypes import non_negative_int, positive_int
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
 from drystack.geometry import rotation_angle, translation_distance
+from drystack.parallel import CandidatePool
 from drystack.physics import Snapshot, World
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
@@ -50,6 +59,9 @@ from drystack.verify import verify
 SPARE_STONES = 1.0
 """Stones beyond K, per stone of K, offered to :func:`common.build_columns` (some find no
 pose)."""
+RUNS = RESULTS / "speed-runs"
+"""Where every wall planned and the candidate runs are kept, unless ``--runs`` names another
+folder (``speed-runs...``) under results/."""
 
 
 def structures(structure_stones, candidates, ks, seed: int) -> dict:
@@ -264,13 +276,38 @@ settings (:data:`SETTINGS`)."""
 
 RESEATED = ", reseated"
 """A setting's name with this after it: the same settings with ``PlannerConfig.reseat``."""
+WORKERS = re.compile(r", (\d+) workers$")
+"""A setting's name (reseated or not) with ``, N workers`` after it: the same settings, each
+placement's candidates evaluated by a pool of N processes (the same plan, bit for bit)."""
+
+
+def split_setting(name: str) -> tuple[str, bool, int]:
+    """A setting's name as (a name of :data:`SETTINGS`, reseated, workers)."""
+    workers = 1
+    if m := WORKERS.search(name):
+        name, workers = name[: m.start()], int(m.group(1))
+    return name.removesuffix(RESEATED), name.endswith(RESEATED), workers
+
+
+def setting_name(name: str) -> str:
+    """``--setting``'s type: a name of :data:`SETTINGS`, with ``, reseated`` and/or ``, N
+    workers`` after it."""
+    base, _, workers = split_setting(name)
+    if base not in SETTINGS:
+        raise argparse.ArgumentTypeError(
+            f"unknown setting {name!r}: a name of SETTINGS in speed.py, then optionally "
+            "', reseated', then ', N workers' (N >= 2)"
+        )
+    if WORKERS.search(name) and workers < 2:
+        raise argparse.ArgumentTypeError(f"{name!r}: a pool needs 2 workers or more")
+    return name
 
 
 def wall_config(setting: str, budget: int | None = None) -> PlannerConfig:
     """The planner's settings of the named setting (:data:`SETTINGS`, :data:`PLANNER_FIELDS`,
     :data:`RESEATED`), with a budget of candidates per placement."""
     base = PlannerConfig()
-    setting, reseat = setting.removesuffix(RESEATED), setting.endswith(RESEATED)
+    setting, reseat, _ = split_setting(setting)
     config = replace(
         base,
         feasible=SETTINGS[setting](base.feasible),
@@ -283,32 +320,47 @@ def wall_config(setting: str, budget: int | None = None) -> PlannerConfig:
     return config
 
 
-def run_folder(setting: str, seed: int, wall: Wall, budget: int | None = None) -> Path:
+def run_folder(
+    setting: str, seed: int, wall: Wall, budget: int | None = None, runs_dir: Path = RUNS
+) -> Path:
     """Where one wall of ``setting`` is kept: named by a hash of its settings, so that a
     changed default is planned afresh."""
     key = settings_digest(wall_config(setting, budget).to_json())
     name = setting.replace(", ", "-").replace(" ", "-")
-    return RESULTS / "speed-runs" / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
+    return runs_dir / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
 
 
-def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | None = None) -> dict:
+def plan_one(
+    setting: str,
+    seed: int,
+    wall: Wall,
+    n_stones: int,
+    budget: int | None = None,
+    runs_dir: Path = RUNS,
+) -> dict:
     """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
     config = wall_config(setting, budget)
-    folder = run_folder(setting, seed, wall, budget)
+    folder = run_folder(setting, seed, wall, budget, runs_dir)
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())
     stones = [
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
-    t0 = time.perf_counter()
-    plan = plan_wall(stones, wall, config=config, seed=seed)
-    seconds = time.perf_counter() - t0
+    workers = split_setting(setting)[2]
+    with CandidatePool(workers) if workers > 1 else nullcontext() as pool:
+        # timed from the workers' launch: their start-up (imports, first world) counts, as it
+        # does for `drystack wall --workers N`
+        t0 = time.perf_counter()
+        plan = plan_wall(stones, wall, config=config, seed=seed, pool=pool)
+        seconds = time.perf_counter() - t0
     plan = load_plan(save_plan(plan, folder / "plan.json"))
+    t1 = time.perf_counter()
     ver = verify(plan, seconds=5.0, tolerance_m=0.01)
     result = {
         "setting": setting,
         "seed": seed,
+        "workers": workers,
         "length_m": wall.length_m,
         "courses": wall.courses,
         "stones_per_course": plan.stones_per_course(),
@@ -317,17 +369,22 @@ def plan_one(setting: str, seed: int, wall: Wall, n_stones: int, budget: int | N
         "planning_seconds": seconds,
         "seconds_per_stone": seconds / max(1, len(plan.steps)),
         "verify_passed": ver.passed,
-        "verify_seconds": time.perf_counter() - t0 - seconds,
+        "verify_seconds": time.perf_counter() - t1,
     }
     atomic_write_json(done, result)
     return result
 
 
-def walls_section(seeds, n_stones, settings=tuple(SETTINGS)):
+def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RUNS):
     rows, payload = [], []
-    runs = {
-        setting: [plan_one(setting, s, Wall(), n_stones) for s in seeds] for setting in settings
-    }
+    # seed by seed, each with every setting: the machine's speed drifts (the same wall took
+    # 56-88 s here within an hour), and so every setting sees the same drift
+    settings = tuple(dict.fromkeys(settings))  # a setting named twice is planned once
+    planned = {setting: [] for setting in settings}
+    for s in seeds:
+        for setting in settings:
+            planned[setting].append(plan_one(setting, s, Wall(), n_stones, runs_dir=runs_dir))
+    runs = planned
     paper = runs.get("paper")
 
     def seconds(res):
@@ -385,9 +442,11 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS)):
     return table, {"walls": payload, "speedups": speedups}
 
 
-def long_wall_section(seed: int, n_stones: int, budget: int):
+def long_wall_section(seed: int, n_stones: int, budget: int, runs_dir: Path = RUNS):
     wall = Wall(length_m=1.0, courses=6)
-    runs = [plan_one(setting, seed, wall, n_stones, budget) for setting in LONG_WALL_SETTINGS]
+    runs = [
+        plan_one(setting, seed, wall, n_stones, budget, runs_dir) for setting in LONG_WALL_SETTINGS
+    ]
     table = print_table(
         f"A long wall (1 m, 6 courses, seed {seed}, {n_stones} stones), a budget of {budget} "
         "candidates per placement",
@@ -456,8 +515,20 @@ def main() -> None:
     ap.add_argument(
         "--setting",
         action="append",
-        choices=list(SETTINGS),
-        help="plan the default walls with this setting (repeatable; default: all of them)",
+        type=setting_name,
+        help="plan the default walls with this setting (repeatable; default: all of them): a "
+        "name of SETTINGS, optionally with ', reseated' and ', N workers' after it",
+    )
+    ap.add_argument(
+        "--runs",
+        default=RUNS.name,
+        help="the folder under results/ that keeps every wall planned (default: %(default)s); "
+        "another one plans (and times) them all again",
+    )
+    ap.add_argument(
+        "--name",
+        help="the results' file name under results/ (default: speed, speed-walls or "
+        "speed-long-wall)",
     )
     ap.add_argument(
         "--long-wall-budget",
@@ -466,23 +537,30 @@ def main() -> None:
         help="candidates per placement, long wall",
     )
     args = ap.parse_args()
+    if not re.fullmatch(r"speed-runs[\w.-]*", args.runs):
+        ap.error(f"--runs must name a folder speed-runs... under results/, got {args.runs!r}")
+    runs_dir = RESULTS / args.runs
     if args.no_candidates and not (args.walls or args.long_wall):
         ap.error("--no-candidates needs --walls 1 or more, or --long-wall")
     ks = [int(k) for k in args.ks.split(",")]
     t0 = time.perf_counter()
     tables, payload = [], {}
     if not (args.only_long_wall or args.no_candidates):
-        table, payload["candidates"] = cached_candidates_section(ks, args.candidates, args.seed)
+        table, payload["candidates"] = cached_candidates_section(
+            ks, args.candidates, args.seed, runs_dir
+        )
         tables.append(table)
     if args.walls and not args.only_long_wall:
         seeds = list(range(1, args.walls + 1))
-        table, payload["walls"] = walls_section(seeds, args.stones, args.setting or tuple(SETTINGS))
+        table, payload["walls"] = walls_section(
+            seeds, args.stones, args.setting or tuple(SETTINGS), runs_dir
+        )
         tables.append(table)
     if args.long_wall or args.only_long_wall:
-        table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget)
+        table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget, runs_dir)
         tables.append(table)
     payload["seconds"] = time.perf_counter() - t0
-    name = (
+    name = args.name or (
         "speed-long-wall"
         if args.only_long_wall
         else "speed-walls"
@@ -493,12 +571,12 @@ def main() -> None:
     print(f"\nwrote {path} ({payload['seconds']:.0f} s)")
 
 
-def cached_candidates_section(ks: list[int], n: int, seed: int) -> tuple[str, list]:
-    """The candidates section, from results/speed-runs/ where it was run with these settings."""
+def cached_candidates_section(
+    ks: list[int], n: int, seed: int, runs_dir: Path = RUNS
+) -> tuple[str, list]:
+    """The candidates section, from ``runs_dir`` where it was run with these settings."""
     samplers = settings_digest(SAMPLERS)  # a changed set of samplers is run again
-    cached = (
-        RESULTS / "speed-runs" / f"candidates-{','.join(map(str, ks))}-{n}-{seed}-{samplers}.json"
-    )
+    cached = runs_dir / f"candidates-{','.join(map(str, ks))}-{n}-{seed}-{samplers}.json"
     if cached.exists():
         kept = json.loads(cached.read_text())
         print(kept["table"])
