@@ -35,7 +35,6 @@ import argparse
 import json
 import re
 import time
-from contextlib import nullcontext
 from dataclasses import replace
 from pathlib import Path
 
@@ -43,10 +42,10 @@ import numpy as np
 from common import RESULTS, build_columns, print_table, settings_digest, write_result
 
 from drystack.argtypes import non_negative_int, positive_int
+from drystack.cli import candidate_pool
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
 from drystack.geometry import rotation_angle, translation_distance
-from drystack.parallel import CandidatePool
 from drystack.physics import Snapshot, World
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
@@ -348,7 +347,7 @@ def plan_one(
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
     workers = split_setting(setting)[2]
-    with CandidatePool(workers) if workers > 1 else nullcontext() as pool:
+    with candidate_pool(workers) as pool:
         # timed from the workers' launch: their start-up (imports, first world) counts, as it
         # does for `drystack wall --workers N`
         t0 = time.perf_counter()
@@ -380,11 +379,10 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
     # seed by seed, each with every setting: the machine's speed drifts (the same wall took
     # 56-88 s here within an hour), and so every setting sees the same drift
     settings = tuple(dict.fromkeys(settings))  # a setting named twice is planned once
-    planned = {setting: [] for setting in settings}
+    runs = {setting: [] for setting in settings}
     for s in seeds:
         for setting in settings:
-            planned[setting].append(plan_one(setting, s, Wall(), n_stones, runs_dir=runs_dir))
-    runs = planned
+            runs[setting].append(plan_one(setting, s, Wall(), n_stones, runs_dir=runs_dir))
     paper = runs.get("paper")
 
     def seconds(res):
