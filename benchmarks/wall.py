@@ -1,7 +1,8 @@
 """Benchmark of the wall planner: plan N walls with different seeds (the default wall: 4 courses,
 0.32 m, shale stones), then verify and shake each. Reports walls completed (every course with at
-least 3 stones), stones per course, verify pass rate, shake survival and planning seconds per
-stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls
+least 3 stones), stones per course, verify pass rate, shake survival, joints broken (of the
+joints between two stones of a course above the first, those at least 2 cm along the wall from
+the nearest joint of the course below; :data:`BROKEN_M`) and planning seconds per stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls
 already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1 | --seeds 1,4] [--shake-mm 2 --shake-hz 2]
@@ -12,6 +13,7 @@ already in results/wall-runs/ are not planned again.
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG] [--yaw DEG]
                               [--course-retries N] [--max-tilt DEG] [--screen F]
                               [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
+                              [--min-gap CM] [--bond MM]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
@@ -41,7 +43,9 @@ and releases those that promise the best support (``FeasibleConfig.screen_factor
 ``--tilt-test DEG`` sets the commit check's base tilt (``PlannerConfig.tilt_test_deg``; 0: off),
 ``--reserve-top K`` keeps K broad flat stones for the top course (``PlannerConfig.reserve_top_stones``),
 ``--reseat on`` puts the placed stones back at their plan poses after each commit
-(``PlannerConfig.reseat``). Their results are written to results/wall-load-test.*, results/wall-reseat.*,
+(``PlannerConfig.reseat``), ``--min-gap CM`` sets the smallest gap a course fills
+(``Wall.min_gap_m``), ``--bond MM`` prefers poses that break joint with the course below by MM
+(``Wall.bond_m``). Their results are written to results/wall-load-test.*, results/wall-reseat.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
 settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the planner
@@ -68,7 +72,7 @@ from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
 from drystack.support import SupportConfig
-from drystack.targets import Wall
+from drystack.targets import PlacedStone, Wall
 from drystack.verify import shake, verify
 
 
@@ -96,6 +100,7 @@ def settings(
     reserve_top: int | None = None,
     reseat: bool | None = None,
     min_gap_cm: float | None = None,
+    bond_mm: float | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -110,6 +115,9 @@ def settings(
         name += "-through" if through else "-side"
     wall, name = _override(
         wall, name, "min_gap_m", None if min_gap_cm is None else min_gap_cm / 100, "-mingap{:g}"
+    )
+    wall, name = _override(
+        wall, name, "bond_m", None if not bond_mm else bond_mm / 1000, "-bond{:g}"
     )
     if fit_spans is not None and fit_spans != wall.fit_spans:
         wall = replace(wall, fit_spans=fit_spans)
@@ -165,6 +173,38 @@ def _override(settings, name: str, field: str, value, suffix: str):
     return replace(settings, **{field: value}), name + suffix.format(value)
 
 
+def joint_offsets(plan, wall: Wall) -> list[float]:
+    """:meth:`Wall.joint_offsets <drystack.targets.Wall.joint_offsets>` of a planned wall, each
+    stone's extent along the wall read from its collision hulls at its planned pose."""
+    stones = []
+    for st in plan.steps:
+        x = st.pose.apply(np.vstack(plan.stones[st.stone].parts))[:, 0]
+        stones.append(
+            PlacedStone(
+                0,
+                st.stone,
+                st.course,
+                st.role,
+                tuple(st.pose.position),
+                (float(x.min()), float(x.max())),
+            )
+        )
+    return [float(d) for d in wall.joint_offsets(stones)]
+
+
+BROKEN_M = 0.02
+"""A joint counts as broken when it lies this far along the wall from the nearest joint of the
+course below (a quarter of a mean stone's length)."""
+
+
+def broken(results: list[dict]) -> str:
+    """The broken joints of ``results`` (:data:`BROKEN_M`) as "k/n"; "-" where not measured."""
+    offsets = [d for r in results for d in r.get("joint_offsets_m", [])]
+    if not any("joint_offsets_m" in r for r in results):
+        return "-"
+    return f"{sum(d >= BROKEN_M for d in offsets)}/{len(offsets)}"
+
+
 def run_one(
     seed: int,
     n_stones: int,
@@ -186,7 +226,11 @@ def run_one(
     folder = RESULTS / "wall-runs" / f"{name}-{digest}" / f"seed-{seed}"
     done = folder / "result.json"
     if done.exists():
-        return json.loads(done.read_text())
+        result = json.loads(done.read_text())
+        if "joint_offsets_m" not in result and (folder / "plan.json").exists():
+            # walls planned before the column: measured from their plan files
+            result["joint_offsets_m"] = joint_offsets(load_plan(folder / "plan.json"), wall)
+        return result
     stones = [
         stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
     ]
@@ -209,6 +253,7 @@ def run_one(
         "planning_seconds": plan.metrics["planning_seconds"],
         "seconds_per_stone": plan.metrics["seconds_per_stone"],
         "candidates": plan.metrics["candidates"],
+        "joint_offsets_m": joint_offsets(plan, wall),
     }
     atomic_write_json(done, result)
     return result
@@ -251,6 +296,7 @@ def main() -> None:
     ap.add_argument("--reserve-top", type=non_negative_int, default=None, metavar="K")
     ap.add_argument("--reseat", choices=("on", "off"), default=None)
     ap.add_argument("--min-gap", type=positive_float, default=None, metavar="CM")
+    ap.add_argument("--bond", type=positive_float, default=None, metavar="MM")
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -276,6 +322,7 @@ def main() -> None:
         args.reserve_top,
         None if args.reseat is None else args.reseat == "on",
         args.min_gap,
+        args.bond,
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"
@@ -296,6 +343,7 @@ def main() -> None:
             "pass" if r["verify_passed"] else "FAIL",
             f"{r['max_displacement_m'] * 1000:.1f}",
             "yes" if r["shake_survived"] else f"no ({r['shake_failure_s']:.1f} s)",
+            broken([r]),
             f"{r['planning_seconds']:.0f}",
             f"{r['seconds_per_stone']:.1f}",
         ]
@@ -313,6 +361,7 @@ def main() -> None:
             f"{sum(r['verify_passed'] for r in results)}/{n}",
             f"{np.median([r['max_displacement_m'] for r in results]) * 1000:.1f}",
             f"{sum(r['shake_survived'] for r in results)}/{n}",
+            broken(results),
             f"{np.mean([r['planning_seconds'] for r in results]):.0f}",
             f"{np.mean([r['seconds_per_stone'] for r in results]):.1f}",
         ]
@@ -328,6 +377,7 @@ def main() -> None:
             "verify",
             "max disp. (mm)",
             "shake survived",
+            "joints broken",
             "planning s",
             "s / stone",
         ],

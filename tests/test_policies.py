@@ -175,3 +175,21 @@ def test_the_margin_filter_keeps_margins_at_least_the_mean_and_drops_poses_witho
     assert none.sizes["X_F4"] == 0 and none.index is None
     with pytest.raises(ValueError, match="unknown wall filters"):
         WallFilter(filters=("inward", "rocking"))
+
+
+def test_the_wall_filter_prefers_a_bonded_pose_among_those_it_keeps():
+    from dataclasses import replace
+
+    cands = [cand(z=0.08, x_range=(0.0, 0.1)) for _ in range(2)]  # tops at 0.100
+    cands[0] = replace(cands[0], bond_shortfall_m=0.012)
+    line = PlacementContext("corner", course=1, course_line_m=0.100)
+    # equal in every filter and on the line: the bonded one
+    assert WallFilter().choose(cands, line, RNG).index == 1
+    # a shortfall counts as a miss of the line, in m: 12 mm short of a bond beats 15 mm high
+    cands[1] = replace(cands[1], features=replace(cands[1].features, top_height_m=0.115))
+    assert WallFilter().choose(cands, line, RNG).index == 0
+    # without a line: a random pose among the best bonded
+    free = PlacementContext("corner", course=1)
+    cands = [replace(c, bond_shortfall_m=b) for c, b in zip(cands * 2, (0.01, 0.0, 0.0, 0.02))]
+    picks = {WallFilter().choose(cands, free, np.random.default_rng(s)).index for s in range(12)}
+    assert picks == {1, 2}

@@ -695,3 +695,36 @@ def test_a_header_course_lays_its_stones_across_the_wall(shale_stones):
     assert all(len(p.steps) >= 2 for p in laid.values())
     assert (across_deg(laid["headers"]) < 35).all()
     assert (across_deg(laid["stretchers"]) > 55).all()
+
+
+def test_a_bonded_stone_breaks_joint_with_the_course_below():
+    from drystack.targets import PlacedStone
+
+    wall = Wall(length_m=0.32, bond_m=0.02)
+    # the course below: stones over 0-0.1 and 0.102-0.2 (a joint at 0.100-0.102), 0.2-0.32
+    placed = {
+        1: PlacedStone(1, "a", 0, "corner", (0.05, 0.0, 0.02), (0.0, 0.1)),
+        2: PlacedStone(2, "b", 0, "middle", (0.15, 0.0, 0.02), (0.102, 0.2)),
+        3: PlacedStone(3, "c", 0, "corner", (0.26, 0.0, 0.02), (0.205, 0.32)),
+    }
+    assert wall.joints(list(placed.values())) == [(0.1, 0.102), (0.2, 0.205)]
+    short = wall.bond_shortfall
+    # a corner of the second course: its outer end is the wall's head, its inner end counts
+    assert short((0.0, 0.11), 1, placed) == pytest.approx(0.012)  # 8 mm past the joint
+    assert short((0.0, 0.125), 1, placed) == 0.0  # 23 mm past it
+    assert short((0.0, 0.085), 1, placed) == pytest.approx(0.005)  # 15 mm short of it
+    assert short((0.0, 0.101), 1, placed) == pytest.approx(0.02)  # within it
+    assert short((0.0, 0.11), 0, placed) == 0.0  # the first course has no joints below
+    # an end against a stone of its own course is that stone's joint, measured when it was laid
+    placed[4] = PlacedStone(4, "d", 1, "corner", (0.06, 0.0, 0.06), (0.0, 0.125))
+    assert short((0.127, 0.15), 1, placed) == 0.0
+    assert short((0.127, 0.19), 1, placed) == pytest.approx(0.01)  # far end 10 mm short of 0.2
+    # how far each joint of the courses above the first lies from the nearest one below
+    placed[5] = PlacedStone(5, "e", 1, "middle", (0.16, 0.0, 0.06), (0.127, 0.19))
+    placed[6] = PlacedStone(6, "f", 1, "corner", (0.26, 0.0, 0.06), (0.192, 0.32))
+    assert wall.joint_offsets(list(placed.values())) == pytest.approx([0.023, 0.008])
+    # off by default, and then left out of the plan's record of the wall
+    assert Wall().bond_m is None and "bond_m" not in Wall().to_json()
+    assert Wall().bond_shortfall((0.0, 0.101), 1, placed) == 0.0
+    with pytest.raises(ValueError):
+        Wall(bond_m=0.0)

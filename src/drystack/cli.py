@@ -282,6 +282,7 @@ def cmd_wall(args) -> int:
             courses=args.courses,
             corner_offset_m=args.corner_offset,
             joint_m=args.joint / 1000 if args.joint is not None else None,
+            bond_m=args.bond / 1000 if args.bond else None,
         )
     except ValueError as e:
         raise DrystackError(str(e)) from None
@@ -545,6 +546,14 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="MM",
         help="lay stones tight: corner stones with their outer end at the wall's end, the others "
         f"released this far from their neighbour (default {joint_mm:g} mm)",
+    )
+    wall.add_argument(
+        "--bond",
+        type=non_negative_float,
+        default=0.0,
+        metavar="MM",
+        help="break joint: above the first course, keep only poses whose ends lie at least MM "
+        "along the wall from every joint of the course below (default 0: off)",
     )
     wall.add_argument(
         "--loose-joints",

@@ -1007,7 +1007,8 @@ class WallPlanner:
                 np.radians(self.config.max_top_slope_deg),
             )
             x_range = (float(world_hull[:, 0].min()), float(world_hull[:, 0].max()))
-            out.append(Candidate(fp, feats, inward, x_range))
+            short = self.wall.bond_shortfall(x_range, course, self.placed)
+            out.append(Candidate(fp, feats, inward, x_range, bond_shortfall_m=short))
         return out
 
     def _placed_stone(self, body: int, stone_id: str, course: int, role: str) -> PlacedStone:

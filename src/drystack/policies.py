@@ -33,7 +33,9 @@ class Candidate:
     tower did not stand with it; None: not looked ahead), and for towers, how far the tower
     with it leans (``lean_m``, :func:`~drystack.towers.tower_lean`, measured where the policy
     filters on it) and how far its stones moved in a small shake (``shake_m``,
-    :class:`RobustTowerFilter`); None: not measured."""
+    :class:`RobustTowerFilter`); None: not measured; and for walls, how far the pose falls
+    short of breaking joint with the course below (``bond_shortfall_m``,
+    :meth:`~drystack.targets.Wall.bond_shortfall`; 0: it does, or no bond is asked)."""
 
     pose: FeasiblePose
     features: Features
@@ -42,6 +44,7 @@ class Candidate:
     future: int | None = None
     lean_m: float | None = None
     shake_m: float | None = None
+    bond_shortfall_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -155,6 +158,9 @@ class WallFilter(Policy):
                 sizes["relaxed"] = dropped - 1
         if len(idx) == 0:
             return Decision(None, sizes)
+        # beyond the paper (0 unless the wall asks for a bond): how far each pose falls short
+        # of breaking joint with the course below, a cost in m like the line's
+        short = np.array([candidates[i].bond_shortfall_m for i in idx])
         if context.course_line_m is not None:
             # beyond the paper: the pose whose top is nearest the course's line, and for the
             # stone closing a course, the one that leaves the narrower joints
@@ -162,7 +168,9 @@ class WallFilter(Policy):
             gap = context.closing_gap_m
             if gap is not None and all(candidates[i].x_range_m is not None for i in idx):
                 miss += np.array([_widest_joint(candidates[i].x_range_m, gap) for i in idx])
-            return Decision(int(idx[np.argmin(miss)]), sizes)
+            return Decision(int(idx[np.argmin(miss + short)]), sizes)
+        if short.any():
+            idx = idx[short == short.min()]
         return Decision(int(idx[rng.integers(len(idx))]), sizes)
 
     @staticmethod

@@ -69,6 +69,18 @@ class Wall:
     with tight joints, 0.6 built 4 / 4 / 4 / 0, 5 / 4 / 2 / 1 and 6 / 4 / 4 / 1 stones per
     course on seeds 1, 2 and 4, the last two failing verify, against 5 / 4 / 4 / 1,
     4 / 5 / 2 / 0 and 5 / 4 / 2 / 0, all verifying.
+
+    ``bond_m`` (beyond the paper; None: off) asks for broken joints, as masons lay stones one
+    over two: of the poses the filter keeps, the planner prefers one whose ends lie at least
+    this far along the wall from every joint of the course below, its shortfall
+    (:meth:`bond_shortfall`) counted as a miss of the course's line. Without it the demo wall's
+    joints ran through courses (a hole at x = 7 cm from its top down to its first course: each
+    course's left corner, released at the wall's end, about as long as the one below). Off by
+    default: with 20 mm seeds 1-4 built 5 / 4 / 2 / 2 (failing verify), 4 / 5 / 3 / 1, 5 / 4 / 4
+    / 0 and 5 / 4 / 4 / 0 against 5 / 4 / 4 / 0, 4 / 5 / 3 / 3, 5 / 4 / 4 / 3 and 5 / 4 / 1 / 1
+    (``results/wall-bond0.02.md``, ``results/wall.md``); kept as a hard limit instead (poses that
+    do not break joint by 20 or 15 mm out of the target), seed 3 built 5 / 4 / 0 / 0 and
+    5 / 4 / 2 / 1: the bonded poses are few and poor beds.
     """
 
     length_m: float = 0.32
@@ -88,15 +100,21 @@ class Wall:
     through_fraction: float | None = None
     fit_spans: bool = False
     closing_slack_m: float = 0.01
+    bond_m: float | None = None
 
     kind = "wall"
 
     def __post_init__(self):
         if self.length_m <= 0 or self.thickness_m <= 0 or self.courses < 1:
             raise ValueError("a wall needs a positive length and thickness and at least one course")
+        if self.bond_m is not None and not self.bond_m > 0:
+            raise ValueError("bond_m must be a positive length (None: off)")
 
     def to_json(self) -> dict:
-        return {"type": "wall", **asdict(self)}
+        d = asdict(self)
+        if d["bond_m"] is None:  # added later: left off, plans record what they did before
+            del d["bond_m"]
+        return {"type": "wall", **d}
 
     @property
     def x1_m(self) -> float:
@@ -278,6 +296,71 @@ class Wall:
         if course == 0:
             return ground is not None and ground in fp.touching
         return any(b in placed for b in below)
+
+    # -- bond (beyond the paper) -----------------------------------------------------------------
+
+    def joints(self, course_stones: list[PlacedStone]) -> list[tuple[float, float]]:
+        """The vertical joints of a course: between each two stones next to each other along
+        the wall, the x-interval from the one's end to the other's (either way round where
+        they overlap), and a gap at an end of the wall wider than :attr:`joint_m` (or 2 mm)."""
+        spans = sorted(s.x_range for s in course_stones)
+        if not spans:
+            return []
+        out = [tuple(sorted((a[1], b[0]))) for a, b in zip(spans, spans[1:])]
+        tight = self.joint_m if self.joint_m is not None else 0.002
+        if spans[0][0] - self.x0_m > tight:
+            out.insert(0, (self.x0_m, spans[0][0]))
+        if self.x1_m - spans[-1][1] > tight:
+            out.append((spans[-1][1], self.x1_m))
+        return out
+
+    def joint_offsets(self, stones: list[PlacedStone]) -> list[float]:
+        """How well a wall's joints are broken: for each joint between two stones of a course
+        above the first (:meth:`joints`, less the gaps at the wall's ends), how far (m) along
+        the wall it lies from the nearest joint of the course below (0: they overlap), course
+        by course, left to right."""
+        courses = sorted({p.course for p in stones})
+        joints = {c: self.joints([p for p in stones if p.course == c]) for c in courses}
+        out = []
+        for c in courses:
+            below = joints.get(c - 1)
+            if c == 0 or not below:
+                continue
+            for j0, j1 in joints[c]:
+                if j0 <= self.x0_m or j1 >= self.x1_m:
+                    continue  # a gap at the wall's end
+                out.append(min(max(b0 - j1, j0 - b1, 0.0) for b0, b1 in below))
+        return out
+
+    def bond_shortfall(
+        self, x_range: tuple[float, float], course: int, placed: dict[int, PlacedStone]
+    ) -> float:
+        """How far (m) a stone spanning ``x_range`` along the wall in ``course`` falls short of
+        breaking joint with the course below, as masons lay stones one over two: 0 when each
+        of its ends lies at least :attr:`bond_m` along the wall from every joint of the course
+        below (:meth:`joints`), else the most by which an end misses that (``bond_m`` for an
+        end within a joint). 0 in the first course and with ``bond_m`` None. An end within
+        ``bond_m`` of the wall's end is the wall's head, not a joint; an end against a stone of
+        its own course (within :attr:`joint_m` plus :attr:`joint_band_m` and 5 mm of that
+        stone's end) makes that stone's joint, measured when it was laid."""
+        if self.bond_m is None or course == 0:
+            return 0.0
+        d = self.bond_m
+        below = self.joints([p for p in placed.values() if p.course == course - 1])
+        same = [p.x_range for p in placed.values() if p.course == course]
+        reach = (self.joint_m or 0.0) + self.joint_band_m + 0.005
+        lo, hi = x_range
+        ends = []
+        if lo > self.x0_m + d and not any(lo - reach <= s[1] <= lo + reach for s in same):
+            ends.append(lo)
+        if hi < self.x1_m - d and not any(hi - reach <= s[0] <= hi + reach for s in same):
+            ends.append(hi)
+        short = 0.0
+        for x in ends:
+            for j0, j1 in below:
+                off = max(j0 - x, x - j1, 0.0)  # 0 within the joint
+                short = max(short, d - off)
+        return short
 
 
 @dataclass(frozen=True)
