@@ -19,6 +19,7 @@ from drystack.feasible import FeasibleConfig, Region, feasible_poses, place, sam
 from drystack.fileio import atomic_write_json, atomic_write_text
 from drystack.geometry import Pose
 from drystack.physics import World
+from drystack.targets import PlacedStone, Wall
 
 RESULTS = Path(__file__).resolve().parent.parent / "results"
 
@@ -218,3 +219,35 @@ def write_result(name: str, payload: dict, table: str) -> Path:
     path = atomic_write_json(RESULTS / f"{name}.json", {"meta": meta, **payload})
     atomic_write_text(RESULTS / f"{name}.md", table + "\n\nCommand: `" + meta["command"] + "`\n")
     return path
+
+
+def joint_offsets(plan, wall: Wall) -> list[float]:
+    """:meth:`Wall.joint_offsets <drystack.targets.Wall.joint_offsets>` of a planned wall, each
+    stone's extent along the wall read from its collision hulls at its planned pose."""
+    stones = []
+    for st in plan.steps:
+        x = st.pose.apply(np.vstack(plan.stones[st.stone].parts))[:, 0]
+        stones.append(
+            PlacedStone(
+                0,
+                st.stone,
+                st.course,
+                st.role,
+                tuple(st.pose.position),
+                (float(x.min()), float(x.max())),
+            )
+        )
+    return [float(d) for d in wall.joint_offsets(stones)]
+
+
+BROKEN_M = 0.02
+"""A joint counts as broken when it lies this far along the wall from the nearest joint of the
+course below (a quarter of a mean stone's length)."""
+
+
+def broken(results: list[dict]) -> str:
+    """The broken joints of ``results`` (:data:`BROKEN_M`) as "k/n"; "-" where not measured."""
+    offsets = [d for r in results for d in r.get("joint_offsets_m", [])]
+    if not any("joint_offsets_m" in r for r in results):
+        return "-"
+    return f"{sum(d >= BROKEN_M for d in offsets)}/{len(offsets)}"

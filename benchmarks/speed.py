@@ -39,7 +39,15 @@ from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
-from common import RESULTS, build_columns, print_table, settings_digest, write_result
+from common import (
+    RESULTS,
+    broken,
+    build_columns,
+    joint_offsets,
+    print_table,
+    settings_digest,
+    write_result,
+)
 
 from drystack.argtypes import non_negative_int, positive_int
 from drystack.cli import candidate_pool
@@ -257,6 +265,13 @@ SETTINGS = {
     # footing of stones across the wall, the courses above laid along it as before
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers": _exit_1x,
+    # ... give up after 5 empty, and the corner stones laid as quoins (PLANNER_FIELDS): across
+    # the wall in the first and third courses, along it in the second and fourth, so that the
+    # joint after a corner does not fall over the one below
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, quoins": _exit_1x,
+    # ... and on the footing of headers
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers, quoins": _exit_1x,
 }
 PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {
@@ -268,6 +283,12 @@ PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": {"max_dip_m": 0.01},
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers": {"max_empty_trials": 5, "header_courses": (0,)},
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, quoins": {
+        "max_empty_trials": 5,
+        "quoins": True,
+    },
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers, quoins": {"max_empty_trials": 5, "header_courses": (0,), "quoins": True},
 }
 """The :class:`~drystack.planner.PlannerConfig` fields a setting changes, beside its feasible
 settings (:data:`SETTINGS`)."""
@@ -382,7 +403,9 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
     runs = {setting: [] for setting in settings}
     for s in seeds:
         for setting in settings:
-            runs[setting].append(plan_one(setting, s, Wall(), n_stones, runs_dir=runs_dir))
+            r = plan_one(setting, s, Wall(), n_stones, runs_dir=runs_dir)
+            plan = load_plan(run_folder(setting, s, Wall(), runs_dir=runs_dir) / "plan.json")
+            runs[setting].append(r | {"joint_offsets_m": joint_offsets(plan, Wall())})
     paper = runs.get("paper")
 
     def seconds(res):
@@ -405,6 +428,7 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
                 " ".join(f"{c:.1f}" for c in courses),
                 f"{stones / len(res):.1f}",
                 f"{sum(r['verify_passed'] for r in res)}/{len(res)}",
+                broken(res),
                 f"{sum(r['candidates'] for r in res) / len(res):.0f}",
                 f"{seconds(res) / len(res):.0f}",
                 f"{per_stone(res):.1f}",
@@ -429,6 +453,7 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
             "mean stones per course",
             "stones/wall",
             "verify",
+            "joints broken",
             "candidates/wall",
             "s/wall",
             "s/stone",

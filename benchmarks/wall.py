@@ -2,7 +2,7 @@
 0.32 m, shale stones), then verify and shake each. Reports walls completed (every course with at
 least 3 stones), stones per course, verify pass rate, shake survival, joints broken (of the
 joints between two stones of a course above the first, those at least 2 cm along the wall from
-the nearest joint of the course below; :data:`BROKEN_M`) and planning seconds per stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls
+the nearest joint of the course below; :data:`common.BROKEN_M`) and planning seconds per stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls
 already in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1 | --seeds 1,4] [--shake-mm 2 --shake-hz 2]
@@ -13,7 +13,7 @@ already in results/wall-runs/ are not planned again.
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG] [--yaw DEG]
                               [--course-retries N] [--max-tilt DEG] [--screen F]
                               [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
-                              [--min-gap CM] [--bond MM]
+                              [--min-gap CM] [--bond MM] [--quoins on|off]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
@@ -45,7 +45,8 @@ and releases those that promise the best support (``FeasibleConfig.screen_factor
 ``--reseat on`` puts the placed stones back at their plan poses after each commit
 (``PlannerConfig.reseat``), ``--min-gap CM`` sets the smallest gap a course fills
 (``Wall.min_gap_m``), ``--bond MM`` prefers poses that break joint with the course below by MM
-(``Wall.bond_m``). Their results are written to results/wall-load-test.*, results/wall-reseat.*,
+(``Wall.bond_m``), ``--quoins on`` lays the corner stones across and along the wall course by
+course (``PlannerConfig.quoins``). Their results are written to results/wall-load-test.*, results/wall-reseat.*,
 results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
 results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
 settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the planner
@@ -63,7 +64,7 @@ import json
 from dataclasses import replace
 
 import numpy as np
-from common import RESULTS, print_table, settings_digest, write_result
+from common import RESULTS, broken, joint_offsets, print_table, settings_digest, write_result
 
 from drystack.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
 from drystack.fileio import atomic_write_json
@@ -72,7 +73,7 @@ from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
 from drystack.support import SupportConfig
-from drystack.targets import PlacedStone, Wall
+from drystack.targets import Wall
 from drystack.verify import shake, verify
 
 
@@ -101,6 +102,7 @@ def settings(
     reseat: bool | None = None,
     min_gap_cm: float | None = None,
     bond_mm: float | None = None,
+    quoins: bool | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -147,6 +149,7 @@ def settings(
     config, name = _override(config, name, "tilt_test_deg", tilt_test, "-tilttest{:g}")
     config, name = _override(config, name, "reserve_top_stones", reserve_top, "-reserve{}")
     config, name = _override(config, name, "reseat", reseat, "-reseat" if reseat else "-unreseated")
+    config, name = _override(config, name, "quoins", quoins, "-quoins" if quoins else "-noquoins")
     if bed_probes:
         name += f"-bed{bed_probes}"
     if drift_mm is not None:
@@ -171,38 +174,6 @@ def _override(settings, name: str, field: str, value, suffix: str):
     if value is None or value == getattr(settings, field):
         return settings, name
     return replace(settings, **{field: value}), name + suffix.format(value)
-
-
-def joint_offsets(plan, wall: Wall) -> list[float]:
-    """:meth:`Wall.joint_offsets <drystack.targets.Wall.joint_offsets>` of a planned wall, each
-    stone's extent along the wall read from its collision hulls at its planned pose."""
-    stones = []
-    for st in plan.steps:
-        x = st.pose.apply(np.vstack(plan.stones[st.stone].parts))[:, 0]
-        stones.append(
-            PlacedStone(
-                0,
-                st.stone,
-                st.course,
-                st.role,
-                tuple(st.pose.position),
-                (float(x.min()), float(x.max())),
-            )
-        )
-    return [float(d) for d in wall.joint_offsets(stones)]
-
-
-BROKEN_M = 0.02
-"""A joint counts as broken when it lies this far along the wall from the nearest joint of the
-course below (a quarter of a mean stone's length)."""
-
-
-def broken(results: list[dict]) -> str:
-    """The broken joints of ``results`` (:data:`BROKEN_M`) as "k/n"; "-" where not measured."""
-    offsets = [d for r in results for d in r.get("joint_offsets_m", [])]
-    if not any("joint_offsets_m" in r for r in results):
-        return "-"
-    return f"{sum(d >= BROKEN_M for d in offsets)}/{len(offsets)}"
 
 
 def run_one(
@@ -297,6 +268,7 @@ def main() -> None:
     ap.add_argument("--reseat", choices=("on", "off"), default=None)
     ap.add_argument("--min-gap", type=positive_float, default=None, metavar="CM")
     ap.add_argument("--bond", type=positive_float, default=None, metavar="MM")
+    ap.add_argument("--quoins", choices=("on", "off"), default=None)
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -323,6 +295,7 @@ def main() -> None:
         None if args.reseat is None else args.reseat == "on",
         args.min_gap,
         args.bond,
+        None if args.quoins is None else args.quoins == "on",
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

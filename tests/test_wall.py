@@ -728,3 +728,15 @@ def test_a_bonded_stone_breaks_joint_with_the_course_below():
     assert Wall().bond_shortfall((0.0, 0.101), 1, placed) == 0.0
     with pytest.raises(ValueError):
         Wall(bond_m=0.0)
+
+
+def test_quoins_turn_the_corner_stones_across_and_along_the_wall_course_by_course():
+    quoins = replace(CONFIG, quoins=True)
+    for course, yaw in ((0, 90.0), (1, 0.0), (2, 90.0), (3, 0.0)):
+        corner = quoins.feasible_for(course, "corner")
+        assert (corner.flat_yaw_deg, corner.flat_yaw_spread_deg) == (yaw, 15.0)
+        assert quoins.feasible_for(course, "middle") == CONFIG.feasible
+    # a header course stays one, its corners too
+    footing = replace(quoins, header_courses=(1,))
+    assert footing.feasible_for(1, "corner").flat_yaw_deg == 90.0
+    assert "quoins" not in CONFIG.to_json() and quoins.to_json()["quoins"] is True

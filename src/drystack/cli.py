@@ -327,6 +327,7 @@ def cmd_wall(args) -> int:
         stone_order=args.stone_order,
         reseat=args.reseat,
         header_courses=tuple(c - 1 for c in args.header_courses),
+        quoins=args.quoins,
     )
     config = config.at_rate(args.physics_hz)  # the same settings at the default rate
     policy = WALL_POLICIES[args.policy]()
@@ -660,6 +661,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="after each placement put the placed stones back at their poses in the plan, at "
         "rest, so that the engine's creep does not add up over a long wall "
         f"(default {'on' if planner.reseat else 'off'})",
+    )
+    wall.add_argument(
+        "--quoins",
+        action=argparse.BooleanOptionalAction,
+        default=planner.quoins,
+        help="lay the corner stones across the wall in the first, third, ... course and along "
+        "it in the others, as masons lay quoins long and short "
+        f"(default {'on' if planner.quoins else 'off'})",
     )
     wall.add_argument(
         "--min-bed",

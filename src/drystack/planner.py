@@ -269,7 +269,23 @@ class PlannerConfig:
     (``drystack wall --yaw 90 --yaw-spread 15``) built 4.8 / 4.8 / 3.2 / 0.5 with 7 of 10
     verifying, and the first and third courses 4.8 / 4.2 / 2.5 / 0.4 with 9 of 10 (a one-off run
     of the same settings). Off by default: the demo wall (seed 3, the default settings) built
-    5 / 4 / 4 / 1 with it against 5 / 4 / 4 / 3 without."""
+    5 / 4 / 4 / 1 with it against 5 / 4 / 4 / 3 without.
+
+    With ``quoins`` (beyond the paper; off by default) the corner stones are laid as masons
+    lay quoins, long and short: across the wall (within :data:`HEADER_YAW_SPREAD_DEG`) in the
+    first, third, ... course and along it in the others (:meth:`feasible_for`), so that a
+    corner's inner end, and the joint after it, does not lie over the one below: laid tight,
+    every corner starts at the wall's end, and with any yaw the demo wall's joint after its
+    left corner lay within 4 mm of the one below in every course. Over the ten default walls
+    of ``benchmarks/speed.py`` with the footing of headers (``first course headers,
+    quoins``), 12 of 54 joints lay 2 cm or more from the nearest joint below, against 4 of 54
+    without, with 4.8 / 3.9 / 3.1 / 1.0 stones per course against 4.8 / 4.2 / 2.6 / 1.3 (9 of
+    10 verifying either way); without the footing 7 of 46 against 5 of 46, 4.8 / 3.8 / 2.5 /
+    0.6 against 4.1 / 4.0 / 2.3 / 0.9 (10 of 10 either way; ``results/speed-walls-quoins.md``).
+    With the default settings seeds 1-4 built 4.2 / 3.2 / 3.2 / 0.8 stones per course, 3 of 4
+    verifying, 2 of 19 joints broken by 2 cm, against 4.75 / 4.25 / 3.0 / 1.75 and 4 of 4
+    without (``results/wall-quoins.md``): the generated stones' lengths across and along the
+    wall differ by about 2 cm, not the half stone of a mason's quoin."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -314,6 +330,7 @@ class PlannerConfig:
     reseat: bool = False
     max_dip_m: float | None = None
     header_courses: tuple[int, ...] = ()
+    quoins: bool = False
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
@@ -322,14 +339,20 @@ class PlannerConfig:
         if any(not isinstance(c, int) or c < 0 for c in self.header_courses):
             raise ValueError("header_courses: course indices, 0 for the first")
 
-    def feasible_for(self, course: int) -> FeasibleConfig:
-        """Algorithm 1's settings for a placement in ``course`` (0: the first): those of
-        :attr:`feasible`, with a header course's stones turned across the wall."""
-        if course not in self.header_courses:
+    def feasible_for(self, course: int, role: str = "middle") -> FeasibleConfig:
+        """Algorithm 1's settings for a placement of ``role`` in ``course`` (0: the first):
+        those of :attr:`feasible`, with a header course's stones turned across the wall, and
+        with ``quoins`` a corner stone turned across the wall in the first, third, ...
+        course and along it in the others."""
+        if course in self.header_courses or (self.quoins and role == "corner" and course % 2 == 0):
+            yaw = 90.0
+        elif self.quoins and role == "corner":
+            yaw = 0.0
+        else:
             return self.feasible
         return replace(
             self.feasible,
-            flat_yaw_deg=90.0,
+            flat_yaw_deg=yaw,
             flat_yaw_spread_deg=min(self.feasible.flat_yaw_spread_deg, HEADER_YAW_SPREAD_DEG),
         )
 
@@ -366,6 +389,8 @@ class PlannerConfig:
             del d["max_dip_m"]
         if not d["header_courses"]:
             del d["header_courses"]
+        if not d["quoins"]:
+            del d["quoins"]
         if d["feasible"]["release_heights"] == "rays":
             del d["feasible"]["release_heights"]
         if d["feasible"]["screen_factor"] == 1:
@@ -749,7 +774,12 @@ class WallPlanner:
                 break
             run_rng = np.random.default_rng(self.rng.integers(2**63))
             run = feasible_poses(
-                self.world, stone, region, self.config.feasible_for(course), run_rng, pool=self.pool
+                self.world,
+                stone,
+                region,
+                self.config.feasible_for(course, role),
+                run_rng,
+                pool=self.pool,
             )
             candidates = self._candidates(stone, run.poses, course, role)
             decision = self.policy.choose(candidates, context, self.rng)
