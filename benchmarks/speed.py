@@ -404,8 +404,10 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
     for s in seeds:
         for setting in settings:
             r = plan_one(setting, s, Wall(), n_stones, runs_dir=runs_dir)
-            plan = load_plan(run_folder(setting, s, Wall(), runs_dir=runs_dir) / "plan.json")
-            runs[setting].append(r | {"joint_offsets_m": joint_offsets(plan, Wall())})
+            path = run_folder(setting, s, Wall(), runs_dir=runs_dir) / "plan.json"
+            if path.exists():  # walls cached before plans were kept have no joints column
+                r = r | {"joint_offsets_m": joint_offsets(load_plan(path), Wall())}
+            runs[setting].append(r)
     paper = runs.get("paper")
 
     def seconds(res):

@@ -719,10 +719,27 @@ def test_a_bonded_stone_breaks_joint_with_the_course_below():
     placed[4] = PlacedStone(4, "d", 1, "corner", (0.06, 0.0, 0.06), (0.0, 0.125))
     assert short((0.127, 0.15), 1, placed) == 0.0
     assert short((0.127, 0.19), 1, placed) == pytest.approx(0.01)  # far end 10 mm short of 0.2
+    alone = {k: v for k, v in placed.items() if k != 4}
+    assert short((0.107, 0.15), 1, alone) == pytest.approx(0.015)  # its near end, 5 mm past
+    assert short((0.107, 0.15), 1, {**alone, 7: replace(placed[4], x_range=(0.0, 0.105))}) == 0.0
     # how far each joint of the courses above the first lies from the nearest one below
     placed[5] = PlacedStone(5, "e", 1, "middle", (0.16, 0.0, 0.06), (0.127, 0.19))
     placed[6] = PlacedStone(6, "f", 1, "corner", (0.26, 0.0, 0.06), (0.192, 0.32))
     assert wall.joint_offsets(list(placed.values())) == pytest.approx([0.023, 0.008])
+    # a stone within another's extent makes no joint; a gap at a wall's end is one
+    inside = [
+        PlacedStone(1, "a", 0, "corner", (0.1, 0.0, 0.02), (0.0, 0.2)),
+        PlacedStone(2, "b", 0, "middle", (0.08, 0.03, 0.02), (0.05, 0.1)),
+        PlacedStone(3, "c", 0, "corner", (0.25, 0.0, 0.02), (0.19, 0.3)),
+    ]
+    assert wall.joints(inside) == [(0.19, 0.2), (0.3, 0.32)]
+    # over a course with no joint at all, a joint is as far from one as the wall is long
+    whole = [PlacedStone(1, "a", 0, "corner", (0.16, 0.0, 0.02), (0.0, 0.32))]
+    upper = [
+        PlacedStone(2, "b", 1, "corner", (0.05, 0.0, 0.06), (0.0, 0.1)),
+        PlacedStone(3, "c", 1, "corner", (0.2, 0.0, 0.06), (0.102, 0.32)),
+    ]
+    assert wall.joint_offsets(whole + upper) == [0.32]
     # off by default, and then left out of the plan's record of the wall
     assert Wall().bond_m is None and "bond_m" not in Wall().to_json()
     assert Wall().bond_shortfall((0.0, 0.101), 1, placed) == 0.0

@@ -553,7 +553,7 @@ def build_parser() -> argparse.ArgumentParser:
         type=non_negative_float,
         default=0.0,
         metavar="MM",
-        help="break joint: above the first course, keep only poses whose ends lie at least MM "
+        help="break joint: above the first course, prefer poses whose ends lie at least MM "
         "along the wall from every joint of the course below (default 0: off)",
     )
     wall.add_argument(

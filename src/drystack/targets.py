@@ -300,36 +300,43 @@ class Wall:
     # -- bond (beyond the paper) -----------------------------------------------------------------
 
     def joints(self, course_stones: list[PlacedStone]) -> list[tuple[float, float]]:
-        """The vertical joints of a course: between each two stones next to each other along
-        the wall, the x-interval from the one's end to the other's (either way round where
-        they overlap), and a gap at an end of the wall wider than :attr:`joint_m` (or 2 mm)."""
+        """The vertical joints of a course, left to right: between each stone and the next one
+        along the wall, the x-interval from the one's end (the farthest end so far) to the
+        other's start (either way round where their ends overlap), a stone lying within
+        another's extent (beside it across the wall) making none; and a gap at an end of the
+        wall wider than :attr:`joint_m` (or 2 mm)."""
         spans = sorted(s.x_range for s in course_stones)
         if not spans:
             return []
-        out = [tuple(sorted((a[1], b[0]))) for a, b in zip(spans, spans[1:])]
+        out, reach = [], spans[0][1]
+        for lo, hi in spans[1:]:
+            if hi <= reach:
+                continue  # within the extent of the stones before it
+            out.append((min(reach, lo), max(reach, lo)))
+            reach = hi
         tight = self.joint_m if self.joint_m is not None else 0.002
         if spans[0][0] - self.x0_m > tight:
             out.insert(0, (self.x0_m, spans[0][0]))
-        if self.x1_m - spans[-1][1] > tight:
-            out.append((spans[-1][1], self.x1_m))
+        if self.x1_m - reach > tight:
+            out.append((reach, self.x1_m))
         return out
 
     def joint_offsets(self, stones: list[PlacedStone]) -> list[float]:
         """How well a wall's joints are broken: for each joint between two stones of a course
         above the first (:meth:`joints`, less the gaps at the wall's ends), how far (m) along
-        the wall it lies from the nearest joint of the course below (0: they overlap), course
-        by course, left to right."""
+        the wall it lies from the nearest joint of the course below (0: they overlap; the
+        wall's length where the course below has none), course by course, left to right."""
         courses = sorted({p.course for p in stones})
         joints = {c: self.joints([p for p in stones if p.course == c]) for c in courses}
         out = []
         for c in courses:
-            below = joints.get(c - 1)
-            if c == 0 or not below:
+            if c == 0:
                 continue
+            below = joints.get(c - 1, [])
             for j0, j1 in joints[c]:
                 if j0 <= self.x0_m or j1 >= self.x1_m:
                     continue  # a gap at the wall's end
-                out.append(min(max(b0 - j1, j0 - b1, 0.0) for b0, b1 in below))
+                out.append(min((_apart((j0, j1), b) for b in below), default=self.length_m))
         return out
 
     def bond_shortfall(
@@ -340,9 +347,11 @@ class Wall:
         of its ends lies at least :attr:`bond_m` along the wall from every joint of the course
         below (:meth:`joints`), else the most by which an end misses that (``bond_m`` for an
         end within a joint). 0 in the first course and with ``bond_m`` None. An end within
-        ``bond_m`` of the wall's end is the wall's head, not a joint; an end against a stone of
-        its own course (within :attr:`joint_m` plus :attr:`joint_band_m` and 5 mm of that
-        stone's end) makes that stone's joint, measured when it was laid."""
+        ``bond_m`` of the wall's end is the wall's head, not a joint. An end against a stone
+        of its own course (that stone's facing end within :attr:`joint_m` plus
+        :attr:`joint_band_m` and 5 mm of it) is not measured: that joint was, from the other
+        stone's end, when it was laid (so a joint up to 17 mm wider than that end is not
+        measured again)."""
         if self.bond_m is None or course == 0:
             return 0.0
         d = self.bond_m
@@ -355,12 +364,12 @@ class Wall:
             ends.append(lo)
         if hi < self.x1_m - d and not any(hi - reach <= s[0] <= hi + reach for s in same):
             ends.append(hi)
-        short = 0.0
-        for x in ends:
-            for j0, j1 in below:
-                off = max(j0 - x, x - j1, 0.0)  # 0 within the joint
-                short = max(short, d - off)
-        return short
+        return max([0.0, *(d - _apart((x, x), j) for x in ends for j in below)])
+
+
+def _apart(a: tuple[float, float], b: tuple[float, float]) -> float:
+    """How far apart (m) two intervals of the wall's length lie (0 where they overlap)."""
+    return max(b[0] - a[1], a[0] - b[1], 0.0)
 
 
 @dataclass(frozen=True)
