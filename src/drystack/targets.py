@@ -350,8 +350,8 @@ class Wall:
         ``bond_m`` of the wall's end is the wall's head, not a joint. An end against a stone
         of its own course (that stone's facing end within :attr:`joint_m` plus
         :attr:`joint_band_m` and 5 mm of it) is not measured: that joint was, from the other
-        stone's end, when it was laid (so a joint up to 17 mm wider than that end is not
-        measured again)."""
+        stone's end, when it was laid (so, with the defaults, a joint up to 17 mm wider than
+        that end is not measured again). Measured for each candidate: cheap beside its drop."""
         if self.bond_m is None or course == 0:
             return 0.0
         d = self.bond_m
