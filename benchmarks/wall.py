@@ -2,8 +2,9 @@
 0.32 m, shale stones), then verify and shake each. Reports walls completed (every course with at
 least 3 stones), stones per course, verify pass rate, shake survival, joints broken (of the
 joints between two stones of a course above the first, those at least 2 cm along the wall from
-the nearest joint of the course below; :data:`common.BROKEN_M`) and planning seconds per stone. Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls
-already in results/wall-runs/ are not planned again.
+the nearest joint of the course below; :data:`common.BROKEN_M`) and planning seconds per stone.
+Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable: walls already
+in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1 | --seeds 1,4] [--shake-mm 2 --shake-hz 2]
                               [--load-test W] [--support contacts|geometric] [--bed-probes N]
