@@ -224,6 +224,11 @@ def _exit_1x(base: FeasibleConfig) -> FeasibleConfig:
     return _fast(base, **EXIT_1X)
 
 
+def _frozen(base: FeasibleConfig) -> FeasibleConfig:
+    """The fastest candidates, settled on a frozen structure."""
+    return replace(_exit_1x(base), dynamics="frozen")
+
+
 SETTINGS = {
     # The paper's Algorithm 1: uniform orientations, every placed stone simulated (and, in
     # plan_one, the support polygon of contact points).
@@ -272,6 +277,13 @@ SETTINGS = {
     # ... and on the footing of headers
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers, quoins": _exit_1x,
+    # ... give up after 5 empty, with the candidates settled on a frozen structure (no placed
+    # stone simulated; FeasibleConfig.dynamics): the commit checks, which stand the whole
+    # structure dynamic, judge whether it bears the chosen stone
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen": _frozen,
+    # ... and on the footing of headers
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers, frozen": _frozen,
 }
 PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {
@@ -289,6 +301,11 @@ PLANNER_FIELDS = {
     },
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers, quoins": {"max_empty_trials": 5, "header_courses": (0,), "quoins": True},
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen": {
+        "max_empty_trials": 5
+    },
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers, frozen": {"max_empty_trials": 5, "header_courses": (0,)},
 }
 """The :class:`~drystack.planner.PlannerConfig` fields a setting changes, beside its feasible
 settings (:data:`SETTINGS`)."""

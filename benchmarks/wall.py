@@ -15,6 +15,7 @@ in results/wall-runs/ are not planned again.
                               [--course-retries N] [--max-tilt DEG] [--screen F]
                               [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
                               [--min-gap CM] [--bond MM] [--quoins on|off]
+                              [--dynamics full|local|frozen]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
@@ -47,9 +48,11 @@ and releases those that promise the best support (``FeasibleConfig.screen_factor
 (``PlannerConfig.reseat``), ``--min-gap CM`` sets the smallest gap a course fills
 (``Wall.min_gap_m``), ``--bond MM`` prefers poses that break joint with the course below by MM
 (``Wall.bond_m``), ``--quoins on`` lays the corner stones across and along the wall course by
-course (``PlannerConfig.quoins``). Their results are written to results/wall-load-test.*, results/wall-reseat.*,
-results/wall-bed12.*, results/wall-contacts.*, results/wall-bed12-contacts.*,
-results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.* and so on. Each set of
+course (``PlannerConfig.quoins``), ``--dynamics frozen`` settles the candidates on a static
+structure, the commit checks standing it dynamic (``FeasibleConfig.dynamics``). Their results
+are written to results/wall-load-test.*, results/wall-reseat.*, results/wall-bed12.*,
+results/wall-contacts.*, results/wall-bed12-contacts.*, results/wall-drift0.*,
+results/wall-trials16.*, results/wall-unlevelled.*, results/wall-frozen.* and so on. Each set of
 settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the planner
 settings, the wall, the stone count and the shake, so that a changed default is never answered
 from walls planned under the old one. The stones are planned as the plan file has them
@@ -68,6 +71,7 @@ import numpy as np
 from common import RESULTS, broken, joint_offsets, print_table, settings_digest, write_result
 
 from drystack.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
+from drystack.feasible import DYNAMICS
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan, stage_stones
 from drystack.planner import PlannerConfig, plan_wall
@@ -104,6 +108,7 @@ def settings(
     min_gap_cm: float | None = None,
     bond_mm: float | None = None,
     quoins: bool | None = None,
+    dynamics: str | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -144,6 +149,7 @@ def settings(
     feasible, name = _override(feasible, name, "flat_yaw_spread_deg", yaw_spread, "-yaw{:g}")
     feasible, name = _override(feasible, name, "flat_yaw_deg", yaw, "-yawto{:g}")
     feasible, name = _override(feasible, name, "screen_factor", screen, "-screen{}")
+    feasible, name = _override(feasible, name, "dynamics", dynamics, "-{}")
     config = replace(config, feasible=feasible)
     config, name = _override(config, name, "course_retries", course_retries, "-retries{}")
     config, name = _override(config, name, "max_bed_tilt_deg", max_tilt, "-tilt{:g}")
@@ -270,6 +276,7 @@ def main() -> None:
     ap.add_argument("--min-gap", type=positive_float, default=None, metavar="CM")
     ap.add_argument("--bond", type=positive_float, default=None, metavar="MM")
     ap.add_argument("--quoins", choices=("on", "off"), default=None)
+    ap.add_argument("--dynamics", choices=DYNAMICS, default=None)
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -297,6 +304,7 @@ def main() -> None:
         args.min_gap,
         args.bond,
         None if args.quoins is None else args.quoins == "on",
+        args.dynamics,
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

@@ -177,6 +177,8 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
         "15",
         "--header-courses",
         "1",
+        "--dynamics",
+        "frozen",
     ]
     for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean):
         with pytest.raises(Stop):
@@ -190,6 +192,7 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
     assert (default.feasible.flat_yaw_deg, default.feasible.flat_yaw_spread_deg) == (0.0, 180.0)
     assert (leaner.feasible.flat_yaw_deg, leaner.feasible.flat_yaw_spread_deg) == (90.0, 15.0)
     assert default.header_courses == () and leaner.header_courses == (0,)  # 1 the first
+    assert default.feasible.dynamics == "full" and leaner.feasible.dynamics == "frozen"
     assert default.physics == PlannerConfig().physics
     assert fast.physics.timestep_s == 1 / 480
     for name in ("max_settle_steps", "hold_steps", "max_drop_steps"):

@@ -100,3 +100,26 @@ def test_local_and_full_dynamics_agree_on_the_same_candidates(shale_stones):
 def test_unknown_dynamics_is_refused():
     with pytest.raises(ValueError, match="dynamics"):
         FeasibleConfig(dynamics="partial")
+
+
+def test_frozen_candidates_settle_on_a_static_structure_and_place_frees_it(shale_stones):
+    frozen = FeasibleConfig(
+        orientations_per_position=4, sampler="flat", flat_yaw_spread_deg=10.0, dynamics="frozen"
+    )
+    with World() as w:
+        bodies = _row(w, shale_stones[:2], [0.0, 0.08])
+        top = shale_stones[2]
+        x, y, _ = w.pose(bodies[0]).p
+        run = feasible_poses(
+            w, top, Region(x - 0.02, x + 0.02, y, y), frozen, np.random.default_rng(3)
+        )
+        assert run.poses, run.reasons
+        # nothing placed was simulated: no candidate moved the structure by a bit
+        assert all(p.dynamic == frozenset() and p.structure_shift_m == 0.0 for p in run.poses)
+        assert any(bodies[0] in p.touching for p in run.poses)
+        late = max(run.poses, key=lambda p: p.index)
+        assert late.index > 0
+        out = place(w, top, late, frozen)
+        assert out.accepted and out.pose == late.pose  # the replay is exact
+        # placed, the stone and the structure under it are dynamic again, as in the paper
+        assert not any(w.is_static(b) for b in bodies + [w.body(top)])

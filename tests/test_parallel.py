@@ -77,7 +77,7 @@ def test_a_snapshot_of_other_stones_is_refused(shale_stones):
         World.from_snapshot(snap, {shale_stones[0].id: shale_stones[1]})
 
 
-@pytest.mark.parametrize("dynamics", ["full", "local"])
+@pytest.mark.parametrize("dynamics", ["full", "local", "frozen"])
 def test_a_pool_of_workers_finds_what_one_process_finds(shale_stones, dynamics):
     from dataclasses import replace
 

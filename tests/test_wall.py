@@ -129,6 +129,16 @@ def test_a_placement_gives_up_after_as_many_stones_in_a_row_without_a_pose(
     assert "max_empty_trials" not in PlannerConfig().to_json()
 
 
+def test_a_wall_of_candidates_settled_on_a_frozen_structure_stands_rebuilt(shale_stones):
+    frozen = replace(CONFIG.feasible, dynamics="frozen")
+    wall = replace(WALL, courses=2)
+    plan = plan_wall(shale_stones, wall, config=replace(CONFIG, feasible=frozen), seed=4)
+    assert plan.parameters["planner"]["feasible"]["dynamics"] == "frozen"
+    assert len(plan.stones_per_course()) == 2  # the second course's stones were committed
+    # the commit checks stood each placement with the whole structure dynamic: so it stands
+    assert verify(plan, seconds=2.0).passed
+
+
 def test_a_failed_commit_check_is_recorded_by_name(shale_stones):
     from dataclasses import replace
 

@@ -477,6 +477,7 @@ def add_physics_rate(p: argparse.ArgumentParser) -> None:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from drystack.feasible import DYNAMICS
     from drystack.planner import PlannerConfig
     from drystack.policies import WALL_POLICIES
     from drystack.stones import STONE_ORDERS
@@ -605,9 +606,11 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wall.add_argument(
         "--dynamics",
-        choices=("full", "local"),
+        choices=DYNAMICS,
         default=planner.feasible.dynamics,
-        help=f"stones simulated while a candidate settles: all, or those near it (default {planner.feasible.dynamics}; the paper: full)",
+        help="placed stones simulated while a candidate settles: all, those near it, or none "
+        "(frozen: whether the structure bears the stone is left to the commit checks; default "
+        f"{planner.feasible.dynamics}; the paper: full)",
     )
     wall.add_argument(
         "--release-heights",

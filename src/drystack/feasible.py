@@ -32,6 +32,10 @@ if TYPE_CHECKING:
     from drystack.parallel import CandidatePool
 
 
+DYNAMICS = ("full", "local", "frozen")
+"""The placed stones simulated while a candidate settles (:class:`FeasibleConfig`)."""
+
+
 @dataclass(frozen=True)
 class FeasibleConfig:
     """Parameters of Algorithm 1, units in the names.
@@ -46,7 +50,10 @@ class FeasibleConfig:
     ``local_reach_m`` sideways and downward (as far as an accepted stone can travel) and, with
     ``local_supports``, the stones those touch. The rest of the structure is static, so the cost
     of a candidate depends on its neighbourhood, not on the size of the structure. ``full``
-    simulates every placed stone (the paper).
+    simulates every placed stone (the paper). ``frozen`` (beyond the paper) simulates none: the
+    candidate settles on a static structure, and whether the structure then bears it is left
+    to the planner's commit checks, which stand the whole structure dynamic (nothing placed
+    moves, so ``max_structure_shift_m`` and ``max_structure_rotation_deg`` reject nothing).
 
     ``screen_factor`` (beyond the paper; 1: off): at each release position, that many times
     ``orientations_per_position`` orientations are drawn, and of all the run's draws only as many
@@ -136,8 +143,10 @@ class FeasibleConfig:
             raise ValueError(
                 f"unknown orientation sampler '{self.sampler}' (choose from {', '.join(SAMPLERS)})"
             )
-        if self.dynamics not in ("full", "local"):
-            raise ValueError(f"unknown dynamics '{self.dynamics}' (choose from full, local)")
+        if self.dynamics not in DYNAMICS:
+            raise ValueError(
+                f"unknown dynamics '{self.dynamics}' (choose from {', '.join(DYNAMICS)})"
+            )
         if self.grid_step_m <= 0 or self.orientations_per_position < 1:
             raise ValueError(
                 "grid_step_m must be positive and orientations_per_position at least 1"
@@ -863,6 +872,7 @@ def _evaluate_here(
     structure = {b: world.pose(b) for b in world.placed() if b != body}
     local = config.dynamics == "local"
     layout = structure_layout(world, body) if local else None
+    frozen = frozenset() if config.dynamics == "frozen" else None
     run = FeasibleRun(stone.id, [], list(starts))
     for i, start in enumerate(starts):
         # Every candidate, and a later replay by place(), starts the same way: from the saved
@@ -870,7 +880,7 @@ def _evaluate_here(
         # dynamic, then the stone switched from static to dynamic (a switch changes the
         # engine's state, so none may be skipped for some candidates).
         world.restore_state(state)
-        dynamic = local_bodies(stone, start, config, *layout) if local else None
+        dynamic = local_bodies(stone, start, config, *layout) if local else frozen
         world.set_dynamic_only(dynamic)
         world.set_static(body, False)
         out = drop_and_settle(world, body, start, config, structure)
