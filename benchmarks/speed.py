@@ -22,7 +22,8 @@ every setting, so that the machine's drifting speed falls on all of them alike.
 ``--setting`` (repeatable) plans the default walls with those of :data:`SETTINGS` only (default:
 all); each row's speed-up is against ``paper``'s walls of the same seeds, when it is among them.
 The long wall is planned with the fast settings, unreseated and reseated, and reseated with the
-cheapest candidates, with and without giving placements up (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
+cheapest candidates, with and without giving placements up, on a footing of headers and on a
+frozen structure (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
 results/speed-runs/ (``--runs``) and not run again. A setting's name with ``, N workers`` after it
 plans its walls with a pool of N processes evaluating each placement's candidates: the same
 walls, in less time on a machine with N cores (time those alone: a second process on the
@@ -524,6 +525,10 @@ LONG_WALL_SETTINGS = (
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty" + RESEATED,
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers" + RESEATED,
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen"
+    + RESEATED,
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
+    "first course headers, frozen" + RESEATED,
 )
 
 
@@ -538,7 +543,9 @@ def main() -> None:
         "--walls", type=non_negative_int, default=2, help="default walls per setting (0: none)"
     )
     ap.add_argument(
-        "--long-wall", action="store_true", help="also plan the 1 m, 6-course wall (four settings)"
+        "--long-wall",
+        action="store_true",
+        help="also plan the 1 m, 6-course wall (LONG_WALL_SETTINGS)",
     )
     only = ap.add_mutually_exclusive_group()
     only.add_argument(
