@@ -125,7 +125,7 @@ def settings(
         wall, name, "min_gap_m", None if min_gap_cm is None else min_gap_cm / 100, "-mingap{:g}"
     )
     wall, name = _override(
-        wall, name, "bond_m", None if not bond_mm else bond_mm / 1000, "-bond{:g}"
+        wall, name, "bond_m", None if bond_mm is None else bond_mm / 1000, "-bond{:g}"
     )
     if fit_spans is not None and fit_spans != wall.fit_spans:
         wall = replace(wall, fit_spans=fit_spans)

@@ -869,10 +869,13 @@ def _evaluate_here(
     state: int,
     progress: Callable[[int, int], None] | None,
 ) -> FeasibleRun:
-    structure = {b: world.pose(b) for b in world.placed() if b != body}
     local = config.dynamics == "local"
     layout = structure_layout(world, body) if local else None
     frozen = frozenset() if config.dynamics == "frozen" else None
+    # the placed stones' poses, to measure how far a candidate moves them (none can, frozen)
+    structure = (
+        None if frozen is not None else {b: world.pose(b) for b in world.placed() if b != body}
+    )
     run = FeasibleRun(stone.id, [], list(starts))
     for i, start in enumerate(starts):
         # Every candidate, and a later replay by place(), starts the same way: from the saved

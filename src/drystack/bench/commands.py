@@ -579,7 +579,7 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
     """The tower planner's options; ``weights``: also the weighted cost's (not the
     ablation's, whose variants are all the paper's filter)."""
     from drystack.cli import add_physics_rate
-    from drystack.feasible import FeasibleConfig
+    from drystack.feasible import DYNAMICS, FeasibleConfig
     from drystack.stones import STONE_ORDERS
     from drystack.support import SUPPORT_METHODS, SupportConfig
 
@@ -607,9 +607,10 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
     p.add_argument("--max-trials", type=positive_int, default=5, help="stones tried per placement")
     p.add_argument(
         "--dynamics",
-        choices=("full", "local"),
+        choices=DYNAMICS,
         default="full",
-        help="stones simulated while a candidate settles: all (default, the paper) or those near it",
+        help="placed stones simulated while a candidate settles: all (default, the paper), those "
+        "near it, or none (frozen: whether the tower bears the stone is left to its commit check)",
     )
     p.add_argument(
         "--support",
