@@ -224,19 +224,9 @@ def write_result(name: str, payload: dict, table: str) -> Path:
 def joint_offsets(plan, wall: Wall) -> list[float]:
     """:meth:`Wall.joint_offsets <drystack.targets.Wall.joint_offsets>` of a planned wall, each
     stone's extent along the wall read from its collision hulls at its planned pose."""
-    stones = []
-    for st in plan.steps:
-        x = st.pose.apply(np.vstack(plan.stones[st.stone].parts))[:, 0]
-        stones.append(
-            PlacedStone(
-                0,
-                st.stone,
-                st.course,
-                st.role,
-                tuple(st.pose.position),
-                (float(x.min()), float(x.max())),
-            )
-        )
+    stones = [
+        PlacedStone.at(0, plan.stones[st.stone], st.pose, st.course, st.role) for st in plan.steps
+    ]
     return [float(d) for d in wall.joint_offsets(stones)]
 
 

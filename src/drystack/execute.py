@@ -672,16 +672,7 @@ class _Replanner:
     def _placed_records(self, world, observed, bodies) -> dict[int, PlacedStone]:
         out = {}
         for (st, _), b in zip(observed, bodies):
-            pose = world.pose(b)
-            hull = pose.apply(np.vstack(world.stone_of(b).parts))
-            out[b] = PlacedStone(
-                b,
-                st.stone,
-                st.course,
-                st.role,
-                tuple(pose.position),
-                (float(hull[:, 0].min()), float(hull[:, 0].max())),
-            )
+            out[b] = PlacedStone.at(b, world.stone_of(b), world.pose(b), st.course, st.role)
         return out
 
     def _candidates(self, world, stone, step, poses, placed):

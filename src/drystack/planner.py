@@ -806,7 +806,7 @@ class WallPlanner:
                     body = self.world.body(stone)
                     if self.config.reseat:
                         self._reseat({body: chosen.pose.pose})
-                    self.placed[body] = self._placed_stone(body, stone.id, course, role)
+                    self.placed[body] = self._placed_stone(body, course, role)
                     self._refresh_placed()
                     self.remaining.remove(stone)
                     step = Step(
@@ -1041,16 +1041,8 @@ class WallPlanner:
             out.append(Candidate(fp, feats, inward, x_range, bond_shortfall_m=short))
         return out
 
-    def _placed_stone(self, body: int, stone_id: str, course: int, role: str) -> PlacedStone:
-        hull = self._hull(body)
-        return PlacedStone(
-            body,
-            stone_id,
-            course,
-            role,
-            tuple(self.world.pose(body).position),
-            (float(hull[:, 0].min()), float(hull[:, 0].max())),
-        )
+    def _placed_stone(self, body: int, course: int, role: str) -> PlacedStone:
+        return PlacedStone.at(body, self.world.stone_of(body), self.world.pose(body), course, role)
 
     def _reseat(self, new: dict[int, Pose]) -> None:
         """Put every placed stone back at its pose in the plan (``new``: the stone just
@@ -1066,7 +1058,7 @@ class WallPlanner:
     def _refresh_placed(self) -> None:
         """Placed stones are dynamic and settle a little under new ones: keep their records current."""
         for b, p in list(self.placed.items()):
-            self.placed[b] = self._placed_stone(b, p.stone_id, p.course, p.role)
+            self.placed[b] = self._placed_stone(b, p.course, p.role)
 
 
 def bed_tilt_deg(stone: Stone, pose: Pose) -> float:

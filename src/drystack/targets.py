@@ -8,10 +8,15 @@ another over a small footprint at the origin.
 from __future__ import annotations
 
 from dataclasses import asdict, dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from drystack.feasible import FeasiblePose, Region
+
+if TYPE_CHECKING:
+    from drystack.geometry import Pose
+    from drystack.stones import Stone
 
 
 @dataclass(frozen=True)
@@ -24,6 +29,15 @@ class PlacedStone:
     role: str
     com: tuple[float, float, float]
     x_range: tuple[float, float]
+
+    @classmethod
+    def at(cls, body: int, stone: Stone, pose: Pose, course: int, role: str) -> PlacedStone:
+        """The record of ``stone`` lying at ``pose``: its extent along the wall read from its
+        collision parts there."""
+        x = pose.apply(np.vstack(stone.parts))[:, 0]
+        return cls(
+            body, stone.id, course, role, tuple(pose.position), (float(x.min()), float(x.max()))
+        )
 
 
 def supporters(fp: FeasiblePose, min_normal_z: float = 0.5) -> set[int]:

@@ -629,11 +629,7 @@ def tower_lean(coms, masses, centroids) -> float:
 
 def placed_stone(world: World, body: int, level: int) -> PlacedStone:
     """The tower's record of the stone ``body`` where it is now, at ``level``."""
-    stone = world.stone_of(body)
-    pose = world.pose(body)
-    hull = pose.apply(np.vstack(stone.parts))
-    x_range = (float(hull[:, 0].min()), float(hull[:, 0].max()))
-    return PlacedStone(body, stone.id, level, "tower", tuple(pose.position), x_range)
+    return PlacedStone.at(body, world.stone_of(body), world.pose(body), level, "tower")
 
 
 def plan_tower(
