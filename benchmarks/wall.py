@@ -14,7 +14,7 @@ in results/wall-runs/ are not planned again.
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG] [--yaw DEG]
                               [--course-retries N] [--max-tilt DEG] [--screen F]
                               [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
-                              [--min-gap CM] [--bond MM] [--quoins on|off]
+                              [--min-gap CM] [--bond MM] [--bond-spans MM] [--quoins on|off]
                               [--dynamics full|local|frozen]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
@@ -47,7 +47,8 @@ and releases those that promise the best support (``FeasibleConfig.screen_factor
 ``--reseat on`` puts the placed stones back at their plan poses after each commit
 (``PlannerConfig.reseat``), ``--min-gap CM`` sets the smallest gap a course fills
 (``Wall.min_gap_m``), ``--bond MM`` prefers poses that break joint with the course below by MM
-(``Wall.bond_m``), ``--quoins on`` lays the corner stones across and along the wall course by
+(``Wall.bond_m``), ``--bond-spans MM`` releases a stone laid from a side only turned so that its
+far end breaks joint by MM (``Wall.bond_spans_m``), ``--quoins on`` lays the corner stones across and along the wall course by
 course (``PlannerConfig.quoins``), ``--dynamics frozen`` settles the candidates on a static
 structure, the commit checks standing it dynamic (``FeasibleConfig.dynamics``). Their results
 are written to results/wall-load-test.*, results/wall-reseat.*, results/wall-bed12.*,
@@ -107,6 +108,7 @@ def settings(
     reseat: bool | None = None,
     min_gap_cm: float | None = None,
     bond_mm: float | None = None,
+    bond_spans_mm: float | None = None,
     quoins: bool | None = None,
     dynamics: str | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
@@ -126,6 +128,13 @@ def settings(
     )
     wall, name = _override(
         wall, name, "bond_m", None if bond_mm is None else bond_mm / 1000, "-bond{:g}"
+    )
+    wall, name = _override(
+        wall,
+        name,
+        "bond_spans_m",
+        None if bond_spans_mm is None else bond_spans_mm / 1000,
+        "-bondspans{:g}",
     )
     if fit_spans is not None and fit_spans != wall.fit_spans:
         wall = replace(wall, fit_spans=fit_spans)
@@ -275,6 +284,7 @@ def main() -> None:
     ap.add_argument("--reseat", choices=("on", "off"), default=None)
     ap.add_argument("--min-gap", type=positive_float, default=None, metavar="CM")
     ap.add_argument("--bond", type=positive_float, default=None, metavar="MM")
+    ap.add_argument("--bond-spans", type=positive_float, default=None, metavar="MM")
     ap.add_argument("--quoins", choices=("on", "off"), default=None)
     ap.add_argument("--dynamics", choices=DYNAMICS, default=None)
     args = ap.parse_args()
@@ -303,6 +313,7 @@ def main() -> None:
         None if args.reseat is None else args.reseat == "on",
         args.min_gap,
         args.bond,
+        args.bond_spans,
         None if args.quoins is None else args.quoins == "on",
         args.dynamics,
     )

@@ -156,8 +156,11 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
     class Stop(Exception):
         pass
 
+    walls = []
+
     def capture(stones, wall, policy, config, **kwargs):
         seen.append(config)
+        walls.append(wall)
         raise Stop
 
     monkeypatch.setattr(planner, "plan_wall", capture)
@@ -179,6 +182,8 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
         "1",
         "--dynamics",
         "frozen",
+        "--bond-spans",
+        "20",
     ]
     for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean):
         with pytest.raises(Stop):
@@ -193,6 +198,7 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
     assert (leaner.feasible.flat_yaw_deg, leaner.feasible.flat_yaw_spread_deg) == (90.0, 15.0)
     assert default.header_courses == () and leaner.header_courses == (0,)  # 1 the first
     assert default.feasible.dynamics == "full" and leaner.feasible.dynamics == "frozen"
+    assert walls[0].bond_spans_m is None and walls[-1].bond_spans_m == pytest.approx(0.02)
     assert default.physics == PlannerConfig().physics
     assert fast.physics.timestep_s == 1 / 480
     for name in ("max_settle_steps", "hold_steps", "max_drop_steps"):

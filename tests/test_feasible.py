@@ -54,7 +54,7 @@ def test_a_region_with_a_span_releases_the_stone_turned_to_fit_it(shale_stones):
         _park(w, stone)
 
         def spans(span):
-            region = Region(0.05, 0.07, -0.01, 0.01, span_m=span)
+            region = Region(0.05, 0.07, -0.01, 0.01, span_m=span and (span,))
             starts = release_poses(w, stone, region, config, np.random.default_rng(3))
             assert len(starts) == 3 * 3 * 4  # as many as without a span
             return np.array([np.ptp(p.apply(hull)[:, 0]) for p in starts])
@@ -62,6 +62,14 @@ def test_a_region_with_a_span_releases_the_stone_turned_to_fit_it(shale_stones):
         free, fitted = spans(None), spans(fits)
         assert not np.all((free >= fits[0]) & (free <= fits[1]))
         assert np.all((fitted >= fits[0] - 1e-12) & (fitted <= fits[1] + 1e-12))
+        # two spans: each orientation fits one of them, and both are found
+        step = 0.1 * (long - middle)
+        two = ((fits[0], fits[0] + step), (fits[1] - step, fits[1]))
+        region = Region(0.05, 0.07, -0.01, 0.01, span_m=two)
+        starts = release_poses(w, stone, region, config, np.random.default_rng(3))
+        both = np.array([np.ptp(p.apply(hull)[:, 0]) for p in starts])
+        inside = [(both >= lo - 1e-12) & (both <= hi + 1e-12) for lo, hi in two]
+        assert np.all(inside[0] | inside[1]) and inside[0].any() and inside[1].any()
         # a span no orientation has: the nearest misses, so the run's size stays the same
         assert spans((2 * long, 3 * long)).min() > long
 

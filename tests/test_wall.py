@@ -319,9 +319,9 @@ def test_tight_joints_release_corners_at_the_wall_ends_and_others_against_a_neig
     # gap less its joints, or up to 1 cm less
     fit = Wall(length_m=0.32, fit_spans=True)
     span = fit.middle_region(wide, "left").span_m
-    assert span == pytest.approx((0.0, 0.2 - 0.012 - 0.002 - 0.05))
+    assert span == (pytest.approx((0.0, 0.2 - 0.012 - 0.002 - 0.05)),)
     closing = fit.middle_region((0.1, 0.2), "left")
-    assert closing.span_m == pytest.approx((0.086, 0.096))
+    assert closing.span_m == (pytest.approx((0.086, 0.096)),)
     assert (closing.x_min, closing.x_max) == (narrow.x_min, narrow.x_max)
 
 
@@ -755,6 +755,44 @@ def test_a_bonded_stone_breaks_joint_with_the_course_below():
     assert Wall().bond_shortfall((0.0, 0.101), 1, placed) == 0.0
     with pytest.raises(ValueError):
         Wall(bond_m=0.0)
+
+
+def test_bonded_spans_lay_a_stones_far_end_clear_of_the_joints_below():
+    from drystack.targets import PlacedStone
+
+    wall = Wall(length_m=0.32, bond_spans_m=0.02)
+    # the course below: joints at 0.100-0.102 and 0.200-0.205
+    below = [
+        PlacedStone(1, "a", 0, "corner", (0.05, 0.0, 0.02), (0.0, 0.1)),
+        PlacedStone(2, "b", 0, "middle", (0.15, 0.0, 0.02), (0.102, 0.2)),
+        PlacedStone(3, "c", 0, "corner", (0.26, 0.0, 0.02), (0.205, 0.32)),
+    ]
+    # the left corner, its near end at the wall's head (x = 0): it may end before 0.08, between
+    # 0.122 and 0.18, or past 0.225
+    left = wall.bonded(wall.corner_region("left"), below)
+    assert np.ravel(left.span_m) == pytest.approx([0.0, 0.08, 0.122, 0.18, 0.225, 0.32])
+    # the right corner, from x = 0.32 toward -x: far ends past 0.225 (span < 0.095), between
+    # 0.18 and 0.122 (0.14-0.198), before 0.08 (> 0.24)
+    right = wall.bonded(wall.corner_region("right"), below)
+    assert np.ravel(right.span_m) == pytest.approx([0.0, 0.095, 0.14, 0.198, 0.24, 0.32])
+    # a stone filling a gap from its left end (its near end at 0.137) within the spans it had
+    fit = replace(wall, fit_spans=True)
+    region = fit.middle_region((0.13, 0.32), "left")
+    ((lo, hi),) = region.span_m
+    bonded = fit.bonded(region, below)
+    assert np.ravel(bonded.span_m) == pytest.approx([lo, 0.043, 0.088, hi])
+    for a, b in bonded.span_m:  # a far end anywhere in them clears both joints by 20 mm
+        for far in np.linspace(0.137 + a, 0.137 + b, 9):
+            clear = min(max(j0 - far, far - j1) for j0, j1 in ((0.1, 0.102), (0.2, 0.205)))
+            assert clear >= 0.02 - 1e-9
+    # the stone closing a course (released by its CoM), the first course, and off: as it was
+    closing = wall.middle_region((0.1, 0.2), "left")
+    assert wall.bonded(closing, below) is closing
+    assert wall.bonded(left, []).span_m == left.span_m
+    assert Wall().bonded(wall.corner_region("left"), below).span_m is None
+    assert "bond_spans_m" not in Wall().to_json()
+    with pytest.raises(ValueError):
+        Wall(bond_spans_m=0.0)
 
 
 def test_quoins_turn_the_corner_stones_across_and_along_the_wall_course_by_course():

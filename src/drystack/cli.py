@@ -283,6 +283,7 @@ def cmd_wall(args) -> int:
             corner_offset_m=args.corner_offset,
             joint_m=args.joint / 1000 if args.joint is not None else None,
             bond_m=args.bond / 1000 if args.bond else None,
+            bond_spans_m=args.bond_spans / 1000 if args.bond_spans else None,
         )
     except ValueError as e:
         raise DrystackError(str(e)) from None
@@ -556,6 +557,15 @@ def build_parser() -> argparse.ArgumentParser:
         metavar="MM",
         help="break joint: above the first course, prefer poses whose ends lie at least MM "
         "along the wall from every joint of the course below (default 0: off)",
+    )
+    wall.add_argument(
+        "--bond-spans",
+        type=non_negative_float,
+        default=0.0,
+        metavar="MM",
+        help="break joint: above the first course, release a stone laid from a side only turned "
+        "so that its far end lies at least MM along the wall from every joint of the course "
+        "below (default 0: off)",
     )
     wall.add_argument(
         "--loose-joints",

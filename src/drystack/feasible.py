@@ -184,9 +184,10 @@ class Region:
     A grid position is where the stone's CoM is released, or, with ``edge`` (``min`` or
     ``max``), where the stone's end toward -x (``min``) or +x (``max``) is: the stone, however
     it is turned, is then released that far from a neighbour (a joint of known width). ``x_step_m``
-    overrides the grid's pitch along x. With ``span_m`` (lo, hi) the stone is released only in
-    orientations in which it spans lo to hi along x (where the sampler offers them): it then
-    fits the gap it is released into.
+    overrides the grid's pitch along x. With ``span_m``, intervals (lo, hi), the stone is
+    released only in orientations in which it spans lo to hi along x for one of them (where the
+    sampler offers them): it then fits the gap it is released into, or its far end misses the
+    joints below (:meth:`~drystack.targets.Wall.bonded`).
     """
 
     x_min: float
@@ -195,7 +196,7 @@ class Region:
     y_max: float
     edge: str | None = None
     x_step_m: float | None = None
-    span_m: tuple[float, float] | None = None
+    span_m: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self):
         if self.edge not in (None, "min", "max"):
@@ -572,23 +573,24 @@ def _sample(
     stone: Stone,
     count: int,
     config: FeasibleConfig,
-    span_m: tuple[float, float] | None,
+    span_m: tuple[tuple[float, float], ...] | None,
 ) -> Rotation:
     """``count`` orientations from the run's sampler; with ``span_m``, those of up to
-    :data:`SPAN_DRAWS` draws whose extent along x lies in it, in the order drawn, topped up
-    with the nearest misses if too few do (always ``count``, the same for the same rng)."""
+    :data:`SPAN_DRAWS` draws whose extent along x lies in one of its intervals, in the order
+    drawn, topped up with the nearest misses if too few do (always ``count``, the same for the
+    same rng)."""
     sampler = SAMPLERS[config.sampler]
     if span_m is None:
         return sampler(rng, stone, count, config)
     hull = np.vstack(stone.parts)
-    lo, hi = span_m
+    lo, hi = np.array(span_m, dtype=float).T[:, None, :]  # (1, k) each
     kept: list[Rotation] = []
     misses: list[tuple[float, int, Rotation]] = []
     for draw in range(SPAN_DRAWS):
         r = sampler(rng, stone, count, config)
         x_lo, x_hi = _x_extents(r, hull)
-        span = x_hi - x_lo
-        miss = np.maximum(lo - span, 0.0) + np.maximum(span - hi, 0.0)
+        span = (x_hi - x_lo)[:, None]
+        miss = (np.maximum(lo - span, 0.0) + np.maximum(span - hi, 0.0)).min(axis=1)
         for k in range(count):
             if miss[k] == 0.0:
                 kept.append(r[k])

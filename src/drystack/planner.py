@@ -724,6 +724,12 @@ class WallPlanner:
     ) -> Step | None:
         record = PlacementRecord(course, role)
         self.records.append(record)
+        bond = None
+        if course > 0:
+            bonded = self.wall.bonded(region, self._course(course - 1))
+            if bonded is not region:
+                region = bonded
+                bond = region.span_m
         over = self._lies_over(region)
         if self.config.centre_on_bed and course > 0:
             region = self._centred_on_bed(course, region, over)
@@ -760,7 +766,7 @@ class WallPlanner:
                 # the stone that closes the course: it should also fill the gap's length
                 span = gap[1] - gap[0] - 2 * self.wall.joint_m
             # stable: stones that fit equally well stay in random (or broadest-first) order
-            order.sort(key=lambda s: fit_bin(s, need, bin_m, span))
+            order.sort(key=lambda s: fit_bin(s, need, bin_m, span, bond))
             record.line_m, record.need_m, record.span_m = line, need, span
             if span is not None:
                 context = replace(context, closing_gap_m=gap)
@@ -1070,15 +1076,26 @@ def bed_tilt_deg(stone: Stone, pose: Pose) -> float:
     return float(np.degrees(np.arccos(min(1.0, abs(pose.rotation.apply(axis)[2])))))
 
 
-def fit_bin(stone: Stone, need_m: float, bin_m: float, span_m: float | None = None) -> int:
+def fit_bin(
+    stone: Stone,
+    need_m: float,
+    bin_m: float,
+    span_m: float | None = None,
+    spans_m: tuple[tuple[float, float], ...] | None = None,
+) -> int:
     """How far ``stone``'s thickness (its smallest extent) is from ``need_m``, in bins of
     ``bin_m``: the order in which a levelled course tries its stones. With ``span_m``, plus how
     far the length it can span along the wall is from ``span_m``: lying flat and turned, from
-    its middle extent (across the wall) to the diagonal of its two largest (turned diagonally)."""
+    its middle extent (across the wall) to the diagonal of its two largest (turned diagonally).
+    With ``spans_m`` (intervals, :meth:`~drystack.targets.Wall.bonded`), plus how far that
+    length's range is from the nearest of them."""
     thin, middle, long = sorted(stone.extents_m)
     misfit = abs(thin - need_m)
+    reach = float(np.hypot(middle, long))
     if span_m is not None:
-        misfit += max(0.0, middle - span_m, span_m - float(np.hypot(middle, long)))
+        misfit += max(0.0, middle - span_m, span_m - reach)
+    if spans_m:
+        misfit += min(max(0.0, middle - hi, lo - reach) for lo, hi in spans_m)
     return round(misfit / bin_m)
 
 

@@ -7,7 +7,7 @@ another over a small footprint at the origin.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -95,6 +95,16 @@ class Wall:
     (``results/wall-bond0.02.md``, ``results/wall.md``); kept as a hard limit instead (poses that
     do not break joint by 20 or 15 mm out of the target), seed 3 built 5 / 4 / 0 / 0 and
     5 / 4 / 2 / 1: the bonded poses are few and poor beds.
+
+    ``bond_spans_m`` (beyond the paper; None: off) asks for broken joints where the candidates
+    are drawn instead: above the first course a stone laid from a side (a corner from the wall's
+    end, a middle from its neighbour) is released only turned so that its far end lies at least
+    this far along the wall from every joint of the course below (:meth:`bonded`); the stone
+    closing a course is released as before. Off by default: with 20 mm seeds 1-5 built
+    5 / 4 / 4 / 0, 4 / 4 / 2 / 0, 5 / 4 / 1 / 0, 5 / 1 / 0 / 0 and 4 / 5 / 2 / 0, all verifying,
+    5 of 18 joints broken by 2 cm (``results/wall-bondspans0.02.md``): the upper corners'
+    outer ends came to rest -4 to 18 mm from the wall's end (released within 5 mm of it), and
+    the third and fourth courses starve (86 % and 91 % of their candidates slide off, ``moved``).
     """
 
     length_m: float = 0.32
@@ -115,6 +125,7 @@ class Wall:
     fit_spans: bool = False
     closing_slack_m: float = 0.01
     bond_m: float | None = None
+    bond_spans_m: float | None = None
 
     kind = "wall"
 
@@ -123,11 +134,14 @@ class Wall:
             raise ValueError("a wall needs a positive length and thickness and at least one course")
         if self.bond_m is not None and not self.bond_m > 0:
             raise ValueError("bond_m must be a positive length (None: off)")
+        if self.bond_spans_m is not None and not self.bond_spans_m > 0:
+            raise ValueError("bond_spans_m must be a positive length (None: off)")
 
     def to_json(self) -> dict:
         d = asdict(self)
-        if d["bond_m"] is None:  # added later: left off, plans record what they did before
-            del d["bond_m"]
+        for key in ("bond_m", "bond_spans_m"):  # added later: left off when off, so that
+            if d[key] is None:  # plans record what they did before
+                del d[key]
         return {"type": "wall", **d}
 
     @property
@@ -203,13 +217,13 @@ class Wall:
             span = None
             if self.joint_m is not None and self.fit_spans:  # it closes the course: as long
                 fill = hi - lo - 2 * self.joint_m
-                span = (max(0.0, fill - self.closing_slack_m), fill)  # as the gap, or nearly
+                span = ((max(0.0, fill - self.closing_slack_m), fill),)  # as the gap, or nearly
             return Region(mid - half, mid + half, -h, h, span_m=span)
         if self.joint_m is not None:
             near, far = self.joint_m, self.joint_m + self.joint_band_m
             span = None
             if self.fit_spans:  # short enough to leave a gap worth filling
-                span = (0.0, hi - lo - far - self.joint_m - self.min_gap_m)
+                span = ((0.0, hi - lo - far - self.joint_m - self.min_gap_m),)
             if side == "left":
                 return Region(lo + near, lo + far, -h, h, "min", self.joint_step_m, span)
             if side == "right":
@@ -334,6 +348,34 @@ class Wall:
         if self.x1_m - reach > tight:
             out.append((reach, self.x1_m))
         return out
+
+    def bonded(self, region: Region, below: list[PlacedStone]) -> Region:
+        """``region`` (a stone's near end, :attr:`~drystack.feasible.Region.edge`) with its
+        spans narrowed to those that lay the stone's far end at least :attr:`bond_spans_m`
+        along the wall from every joint of the course below (``below``, its stones; the gaps
+        at the wall's ends are no joints), within the spans it had. The near end is taken at
+        the region's middle. ``region`` itself with ``bond_spans_m`` None, for a region of CoM
+        positions (the stone that closes a course: both its ends are its neighbours') and
+        where no span is left."""
+        if self.bond_spans_m is None or region.edge is None:
+            return region
+        d = self.bond_spans_m
+        near = 0.5 * (region.x_min + region.x_max)
+        sign = 1.0 if region.edge == "min" else -1.0  # the far end lies at near + sign * span
+        joints = [(j0, j1) for j0, j1 in self.joints(below) if j0 > self.x0_m and j1 < self.x1_m]
+        shut = sorted(
+            tuple(sorted((sign * (j0 - d - near), sign * (j1 + d - near)))) for j0, j1 in joints
+        )
+        allowed, start = [], 0.0
+        for lo, hi in shut:
+            if lo > start:
+                allowed.append((start, lo))
+            start = max(start, hi)
+        allowed.append((start, self.length_m))
+        spans = []
+        for a, b in region.span_m or ((0.0, self.length_m),):
+            spans += [(max(a, lo), min(b, hi)) for lo, hi in allowed if max(a, lo) < min(b, hi)]
+        return replace(region, span_m=tuple(spans)) if spans else region
 
     def joint_offsets(self, stones: list[PlacedStone]) -> list[float]:
         """How well a wall's joints are broken: for each joint between two stones of a course
