@@ -11,7 +11,8 @@ pay for. (Until 2026-12-14 the structures grew taller with K and were dropped st
 which fell off the course below; see the history of results/speed.md.)
 
     python benchmarks/speed.py [--ks 6,10,20,40] [--candidates 96] [--walls 2] [--long-wall]
-    python benchmarks/speed.py --only-long-wall [--long-wall-budget 480]
+    python benchmarks/speed.py --only-long-wall [--long-wall-budget 480] [--setting NAME ...]
+        [--long-wall-kind block] [--long-wall-stones N]
     python benchmarks/speed.py --no-candidates --walls N [--long-wall] [--setting NAME ...]
         [--runs speed-runs-DIR] [--name NAME]
 
@@ -23,7 +24,9 @@ every setting, so that the machine's drifting speed falls on all of them alike.
 all); each row's speed-up is against ``paper``'s walls of the same seeds, when it is among them.
 The long wall is planned with the fast settings, unreseated and reseated, and reseated with the
 cheapest candidates, with and without giving placements up, on a footing of headers and on a
-frozen structure (:data:`LONG_WALL_SETTINGS`). Resumable: the candidate runs and every wall are kept in
+frozen structure (:data:`LONG_WALL_SETTINGS`; with ``--only-long-wall`` and ``--setting``, those
+named), from 80 generated shale stones or (``--long-wall-kind``) 120 of another kind
+(``--long-wall-stones``). Resumable: the candidate runs and every wall are kept in
 results/speed-runs/ (``--runs``) and not run again. A setting's name with ``, N workers`` after it
 plans its walls with a pool of N processes evaluating each placement's candidates: the same
 walls, in less time on a machine with N cores (time those alone: a second process on the
@@ -58,7 +61,7 @@ from drystack.geometry import rotation_angle, translation_distance
 from drystack.physics import Snapshot, World
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
-from drystack.stonegen import generate_mesh
+from drystack.stonegen import KINDS, generate_mesh
 from drystack.stones import stone_from_mesh
 from drystack.support import SupportConfig
 from drystack.targets import Wall
@@ -285,6 +288,10 @@ SETTINGS = {
     # ... and on the footing of headers
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers, frozen": _frozen,
+    # ... give up after 5 empty, frozen, and the commit checks judging what the new stone
+    # changes (PLANNER_FIELDS; PlannerConfig.commit_baseline): a tall structure creeps by itself
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
+    "commit baseline": _frozen,
 }
 PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {
@@ -307,6 +314,8 @@ PLANNER_FIELDS = {
     },
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers, frozen": {"max_empty_trials": 5, "header_courses": (0,)},
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
+    "commit baseline": {"max_empty_trials": 5, "commit_baseline": True},
 }
 """The :class:`~drystack.planner.PlannerConfig` fields a setting changes, beside its feasible
 settings (:data:`SETTINGS`)."""
@@ -359,13 +368,19 @@ def wall_config(setting: str, budget: int | None = None) -> PlannerConfig:
 
 
 def run_folder(
-    setting: str, seed: int, wall: Wall, budget: int | None = None, runs_dir: Path = RUNS
+    setting: str,
+    seed: int,
+    wall: Wall,
+    budget: int | None = None,
+    runs_dir: Path = RUNS,
+    kind: str = "shale",
 ) -> Path:
     """Where one wall of ``setting`` is kept: named by a hash of its settings, so that a
-    changed default is planned afresh."""
+    changed default is planned afresh (and by the stones' kind, but for shale)."""
     key = settings_digest(wall_config(setting, budget).to_json())
     name = setting.replace(", ", "-").replace(" ", "-")
-    return runs_dir / f"{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
+    stones = "" if kind == "shale" else f"{kind}-"
+    return runs_dir / f"{stones}{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
 
 
 def plan_one(
@@ -375,15 +390,17 @@ def plan_one(
     n_stones: int,
     budget: int | None = None,
     runs_dir: Path = RUNS,
+    kind: str = "shale",
 ) -> dict:
-    """Plan and verify one wall; the result is kept on disk so that a rerun resumes."""
+    """Plan and verify one wall of ``n_stones`` generated stones of ``kind``; the result is
+    kept on disk so that a rerun resumes."""
     config = wall_config(setting, budget)
-    folder = run_folder(setting, seed, wall, budget, runs_dir)
+    folder = run_folder(setting, seed, wall, budget, runs_dir, kind)
     done = folder / "result.json"
     if done.exists():
         return json.loads(done.read_text())
     stones = [
-        stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
+        stone_from_mesh(generate_mesh(kind, seed, i), f"{kind}-{i:03d}") for i in range(n_stones)
     ]
     workers = split_setting(setting)[2]
     with candidate_pool(workers) as pool:
@@ -397,6 +414,7 @@ def plan_one(
     ver = verify(plan, seconds=5.0, tolerance_m=0.01)
     result = {
         "setting": setting,
+        "kind": kind,
         "seed": seed,
         "workers": workers,
         "length_m": wall.length_m,
@@ -485,14 +503,24 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
     return table, {"walls": payload, "speedups": speedups}
 
 
-def long_wall_section(seed: int, n_stones: int, budget: int, runs_dir: Path = RUNS):
+def long_wall_section(
+    seed: int,
+    n_stones: int,
+    budget: int,
+    runs_dir: Path = RUNS,
+    kind: str = "shale",
+    settings: tuple[str, ...] = (),
+):
+    """The long wall (1 m, 6 courses) of ``n_stones`` stones of ``kind``, planned with each of
+    ``settings`` (none: :data:`LONG_WALL_SETTINGS`)."""
     wall = Wall(length_m=1.0, courses=6)
     runs = [
-        plan_one(setting, seed, wall, n_stones, budget, runs_dir) for setting in LONG_WALL_SETTINGS
+        plan_one(setting, seed, wall, n_stones, budget, runs_dir, kind)
+        for setting in dict.fromkeys(settings or LONG_WALL_SETTINGS)
     ]
     table = print_table(
-        f"A long wall (1 m, 6 courses, seed {seed}, {n_stones} stones), a budget of {budget} "
-        "candidates per placement",
+        f"A long wall (1 m, 6 courses, seed {seed}, {n_stones} {kind} stones), a budget of "
+        f"{budget} candidates per placement",
         [
             "settings",
             "stones per course",
@@ -557,8 +585,8 @@ def main() -> None:
     only.add_argument(
         "--only-long-wall",
         action="store_true",
-        help="plan only the long wall, seed 1 and 80 stones as always "
-        "(results/speed-long-wall.{md,json})",
+        help="plan only the long wall, seed 1 (results/speed-long-wall.{md,json}; with "
+        "--long-wall-kind, speed-long-wall-KIND)",
     )
     ap.add_argument("--stones", type=positive_int, default=24, help="stones per default wall")
     ap.add_argument(
@@ -585,6 +613,18 @@ def main() -> None:
         default=480,
         help="candidates per placement, long wall",
     )
+    ap.add_argument(
+        "--long-wall-kind",
+        choices=KINDS,
+        default="shale",
+        help="the long wall's stones (default: %(default)s)",
+    )
+    ap.add_argument(
+        "--long-wall-stones",
+        type=positive_int,
+        default=None,
+        help="stones for the long wall (default: 80 shale stones, 120 of another kind)",
+    )
     args = ap.parse_args()
     if not re.fullmatch(r"speed-runs[\w.-]*", args.runs):
         ap.error(f"--runs must name a folder speed-runs... under results/, got {args.runs!r}")
@@ -606,11 +646,17 @@ def main() -> None:
         )
         tables.append(table)
     if args.long_wall or args.only_long_wall:
-        table, payload["long_wall"] = long_wall_section(1, 80, args.long_wall_budget, runs_dir)
+        kind = args.long_wall_kind
+        n_stones = args.long_wall_stones or (80 if kind == "shale" else 120)
+        # --only-long-wall plans it with --setting's settings where any are named
+        settings = tuple(args.setting or ()) if args.only_long_wall else ()
+        table, payload["long_wall"] = long_wall_section(
+            1, n_stones, args.long_wall_budget, runs_dir, kind, settings
+        )
         tables.append(table)
     payload["seconds"] = time.perf_counter() - t0
     name = args.name or (
-        "speed-long-wall"
+        ("speed-long-wall" if args.long_wall_kind == "shale" else f"speed-long-wall-{kind}")
         if args.only_long_wall
         else "speed-walls"
         if args.no_candidates

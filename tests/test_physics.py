@@ -170,3 +170,19 @@ def test_a_resting_box_stands_rebuilt_and_a_falling_one_does_not():
         high = w.add_stone(other, Pose((0.2, 0, 0.2)))  # in the air: it falls in the copy
         assert not w.stands_rebuilt([b, high], 0.5, 0.001)
         assert w.stands_rebuilt([b], 0.5, 0.001)
+
+
+def test_held_still_allows_each_body_its_allowance():
+    box = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "box")
+    other = stone_from_mesh(trimesh.creation.box([0.08, 0.06, 0.04]), "other")
+    with World() as w:
+        a = w.add_stone(box, Pose((0, 0, 0.021)))
+        b = w.add_stone(other, Pose((0.2, 0, 0.021)))
+        start = {a: w.pose(a), b: w.pose(b)}
+        w.set_pose(a, Pose((0.002, 0, 0.021)))  # 2 mm along x
+        assert w.moves(start) == pytest.approx({a: 0.002, b: 0.0})
+        assert not w.held_still(start, 0.001)
+        assert w.held_still(start, 0.001, {a: 0.0011})
+        assert not w.held_still(start, 0.001, {a: 0.0009})
+        assert not w.held_still(start, 0.001, {b: 0.01})  # an allowance is the body's own
+        assert w.held_still(start, 0.003) and w.held_still(start, 0.003, {})

@@ -139,6 +139,15 @@ def test_a_wall_of_candidates_settled_on_a_frozen_structure_stands_rebuilt(shale
     assert verify(plan, seconds=2.0).passed
 
 
+def test_commits_judged_against_the_structures_own_motion_still_stand(shale_stones):
+    config = replace(CONFIG, commit_baseline=True)
+    plan = plan_wall(shale_stones, replace(WALL, courses=2), config=config, seed=4)
+    assert plan.parameters["planner"]["commit_baseline"] is True
+    assert len(plan.stones_per_course()) == 2
+    assert verify(plan, seconds=2.0).passed
+    assert "commit_baseline" not in PlannerConfig().to_json()  # off: plans as before
+
+
 def test_a_failed_commit_check_is_recorded_by_name(shale_stones):
     from dataclasses import replace
 
@@ -172,7 +181,7 @@ def test_a_commit_fails_when_the_wall_does_not_stand_in_a_fresh_world(shale_ston
 
     calls = []
 
-    def falls(self, bodies, seconds, tolerance_m):
+    def falls(self, bodies, seconds, tolerance_m, allowance=None):
         calls.append(sorted(bodies))
         return False
 

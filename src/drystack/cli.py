@@ -329,6 +329,7 @@ def cmd_wall(args) -> int:
         reseat=args.reseat,
         header_courses=tuple(c - 1 for c in args.header_courses),
         quoins=args.quoins,
+        commit_baseline=args.commit_baseline,
     )
     config = config.at_rate(args.physics_hz)  # the same settings at the default rate
     policy = WALL_POLICIES[args.policy]()
@@ -682,6 +683,14 @@ def build_parser() -> argparse.ArgumentParser:
         help="lay the corner stones across the wall in the first, third, ... course and along "
         "it in the others, as masons lay quoins long and short "
         f"(default {'on' if planner.quoins else 'off'})",
+    )
+    wall.add_argument(
+        "--commit-baseline",
+        action=argparse.BooleanOptionalAction,
+        default=planner.commit_baseline,
+        help="judge a commit by what the new stone changes: allow each placed stone the motion "
+        "the structure shows without it in the commit's stand and tilt tests "
+        f"(default {'on' if planner.commit_baseline else 'off'})",
     )
     wall.add_argument(
         "--min-bed",

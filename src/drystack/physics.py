@@ -466,20 +466,44 @@ class World:
         others = sorted({o for o, _ in overlapping or ()} - {body})
         return {o for o in others if pb.getClosestPoints(body, o, within_m, physicsClientId=c)}
 
-    def stands_rebuilt(self, bodies: list[int], seconds: float, tolerance_m: float) -> bool:
-        """Whether ``bodies`` hold still (within ``tolerance_m``) for ``seconds`` in a copy of
-        this world built from its stones' state alone (:meth:`from_snapshot`, as
-        :meth:`refresh` rebuilds it): without the engine's contact warm start, a stone balanced
-        only with it topples. This world is left as it is."""
+    def stands_rebuilt(
+        self,
+        bodies: list[int],
+        seconds: float,
+        tolerance_m: float,
+        allowance: dict[int, float] | None = None,
+    ) -> bool:
+        """Whether ``bodies`` hold still (within ``tolerance_m``, plus ``allowance``: see
+        :meth:`held_still`) for ``seconds`` in a copy of this world built from its stones'
+        state alone (:meth:`from_snapshot`, as :meth:`refresh` rebuilds it): without the
+        engine's contact warm start, a stone balanced only with it topples. This world is left
+        as it is."""
         stones = {s.id: s for s in self._stones.values()}
         with World.from_snapshot(self.snapshot(), stones, self.config) as copy:
             start = {b: copy.pose(b) for b in bodies}
             copy.step(int(round(seconds / self.config.timestep_s)))
-            return copy.held_still(start, tolerance_m)
+            return copy.held_still(start, tolerance_m, allowance)
 
-    def held_still(self, poses: dict[int, Pose], tolerance_m: float) -> bool:
-        """Whether every body of ``poses`` ({body: pose then}) is within ``tolerance_m`` of it."""
-        return all(translation_distance(p, self.pose(b)) <= tolerance_m for b, p in poses.items())
+    def held_still(
+        self,
+        poses: dict[int, Pose],
+        tolerance_m: float,
+        allowance: dict[int, float] | None = None,
+    ) -> bool:
+        """Whether every body of ``poses`` ({body: pose then}) is within ``tolerance_m`` of it,
+        or with ``allowance`` ({body: m}) within ``tolerance_m`` plus the body's allowance."""
+        if allowance is None:
+            return all(
+                translation_distance(p, self.pose(b)) <= tolerance_m for b, p in poses.items()
+            )
+        return all(
+            translation_distance(p, self.pose(b)) <= tolerance_m + allowance.get(b, 0.0)
+            for b, p in poses.items()
+        )
+
+    def moves(self, poses: dict[int, Pose]) -> dict[int, float]:
+        """How far (m) each body of ``poses`` ({body: pose then}) is from it."""
+        return {b: translation_distance(p, self.pose(b)) for b, p in poses.items()}
 
     def heights(self, xy: np.ndarray, top_m: float = 5.0) -> np.ndarray:
         """Height of the first surface hit by a vertical ray down at each (x, y), m; 0 on bare

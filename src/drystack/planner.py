@@ -285,7 +285,17 @@ class PlannerConfig:
     With the default settings seeds 1-4 built 4.2 / 3.2 / 3.2 / 0.8 stones per course, 3 of 4
     verifying, 2 of 19 joints broken by 2 cm, against 4.75 / 4.25 / 3.0 / 1.75 and 4 of 4
     without (``results/wall-quoins.md``): the generated stones' lengths across and along the
-    wall differ by about 2 cm, not the half stone of a mason's quoin."""
+    wall differ by about 2 cm, not the half stone of a mason's quoin.
+
+    With ``commit_baseline`` (beyond the paper; off by default) the commit's stand, tilt, fresh
+    and drift checks judge what the new stone changes: each placed stone may move as much more
+    than their limits as it moves when the structure without the new stone is put through the
+    stand and tilt tests (:meth:`WallPlanner._bare_motion`), the new stone as much as the most
+    of the stones it touches. A tall wall creeps by itself: on the 1 m, 6-course wall of blocks
+    (``benchmarks/speed.py --long-wall-kind block``) five courses, rebuilt, moved 2.4 mm
+    standing 2 s and 3.3 mm under the 3 deg tilt, and the sixth course's commits failed the
+    3 mm limit; with it that wall got 10 / 11 / 10 / 11 / 11 / 2 stones per course against
+    10 / 11 / 10 / 11 / 7 / 1, and failed verify (13.7 mm)."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -331,6 +341,7 @@ class PlannerConfig:
     max_dip_m: float | None = None
     header_courses: tuple[int, ...] = ()
     quoins: bool = False
+    commit_baseline: bool = False
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
@@ -391,6 +402,8 @@ class PlannerConfig:
             del d["header_courses"]
         if not d["quoins"]:
             del d["quoins"]
+        if not d["commit_baseline"]:
+            del d["commit_baseline"]
         if d["feasible"]["release_heights"] == "rays":
             del d["feasible"]["release_heights"]
         if d["feasible"]["screen_factor"] == 1:
@@ -456,6 +469,7 @@ class WallPlanner:
         self.pool = pool
         self.rng = np.random.default_rng(seed)
         self.records: list[PlacementRecord] = []
+        self._bare: list[dict[int, float]] | None = None
         self._mean_mass_kg = float(np.mean([s.mass_kg for s in stones]))
         self.reserved = reserved_for_top(stones, config.reserve_top_stones)
 
@@ -724,6 +738,7 @@ class WallPlanner:
     ) -> Step | None:
         record = PlacementRecord(course, role)
         self.records.append(record)
+        self._bare = None  # the structure's own motion, measured at the first commit
         bond = None
         if course > 0:
             bonded = self.wall.bonded(region, self._course(course - 1))
@@ -870,6 +885,7 @@ class WallPlanner:
         world = self.world
         cfg = self.config
         dt = cfg.physics.timestep_s
+        bare = self._bare_motion() if cfg.commit_baseline else None  # before the stone is in
         before = world.save_state()
         try:
             out = place(world, stone, chosen.pose, cfg.feasible_for(course))
@@ -879,29 +895,20 @@ class WallPlanner:
                 raise RuntimeError("replaying a feasible pose did not reproduce it")
             body = world.body(stone)
             bodies = [*self.placed, body]
+            if bare is not None:
+                # the new stone may move as much as the stones it rests on
+                bare = [
+                    d | {body: max((d.get(t, 0.0) for t in chosen.pose.touching), default=0.0)}
+                    for d in bare
+                ]
             poses = {b: world.pose(b) for b in bodies}
             world.step(int(round(cfg.commit_seconds / dt)))
-            failure = None if self._still(poses) else "stand"
+            failure = None if self._still(poses, bare and bare[0]) else "stand"
             if failure is None and cfg.tilt_test_deg > 0:
-                standing = world.save_state()
-                g = cfg.physics.gravity_m_s2
-                a = np.radians(cfg.tilt_test_deg)
-                for dx, dy in ((1, 0), (0, 1), (-1, 0), (0, -1)):
-                    world.restore_state(standing)
-                    start = {b: world.pose(b) for b in bodies}
-                    world.pb.setGravity(
-                        g * np.sin(a) * dx,
-                        g * np.sin(a) * dy,
-                        -g * np.cos(a),
-                        physicsClientId=world.client,
-                    )
-                    world.step(int(round(cfg.tilt_test_s / dt)))
-                    world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
-                    if not self._still(start):
-                        failure = "tilt"
-                        break
-                world.restore_state(standing)
-                world.remove_state(standing)
+                held = self._tilt_test(
+                    world, bodies, lambda k, start: self._still(start, bare and bare[1 + k])
+                )
+                failure = None if held else "tilt"
             if failure is None and cfg.load_test_weights > 0:
                 force = cfg.load_test_weights * self._mean_mass_kg * cfg.physics.gravity_m_s2
                 carried = carries_load(
@@ -916,12 +923,15 @@ class WallPlanner:
                 failure = None if carried else "load"
             if failure is None and cfg.fresh_stand_s > 0:
                 # as the next placement's candidates will see it (World.refresh)
-                fresh = world.stands_rebuilt(bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m)
+                fresh = world.stands_rebuilt(
+                    bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m, bare and bare[0]
+                )
                 failure = None if fresh else "fresh"
             if failure is None and cfg.plan_drift_m is not None:
                 planned = {world.body_of(st.stone): st.pose for st in self.steps}
                 planned[body] = chosen.pose.pose
-                failure = None if world.held_still(planned, cfg.plan_drift_m) else "drift"
+                drifted = world.held_still(planned, cfg.plan_drift_m, bare and bare[0])
+                failure = None if drifted else "drift"
             if failure is None and cfg.rebuilt_stand_s > 0:
                 kept = self._stands_as_planned(stone, chosen.pose.pose, course)
                 failure = None if kept else "rebuilt"
@@ -991,8 +1001,64 @@ class WallPlanner:
         with World.from_snapshot(self.world.snapshot(), stones, cfg.physics) as copy:
             return bears(copy, probe, body, region, config, rng, cfg.bed_probes, self.pool)
 
-    def _still(self, poses: dict) -> bool:
-        return self.world.held_still(poses, self.config.commit_tolerance_m)
+    def _still(self, poses: dict, allowance: dict[int, float] | None = None) -> bool:
+        return self.world.held_still(poses, self.config.commit_tolerance_m, allowance)
+
+    def _tilt_test(self, world: World, bodies: list[int], held) -> bool:
+        """The commit's tilt test in ``world``: from its state now, the base tilted
+        ``tilt_test_deg`` toward each of the four horizontal directions in turn (a lateral pull
+        of g sin(tilt), ``tilt_test_s`` each, the state restored between), ``held(k, start)``
+        ({body: pose at the start of the k-th}) saying whether ``bodies`` held; whether all
+        did, stopping at the first that did not. ``world`` is left in its state before."""
+        cfg = self.config
+        standing = world.save_state()
+        g = cfg.physics.gravity_m_s2
+        a = np.radians(cfg.tilt_test_deg)
+        try:
+            for k, (dx, dy) in enumerate(((1, 0), (0, 1), (-1, 0), (0, -1))):
+                world.restore_state(standing)
+                start = {b: world.pose(b) for b in bodies}
+                world.pb.setGravity(
+                    g * np.sin(a) * dx,
+                    g * np.sin(a) * dy,
+                    -g * np.cos(a),
+                    physicsClientId=world.client,
+                )
+                world.step(int(round(cfg.tilt_test_s / cfg.physics.timestep_s)))
+                world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
+                if not held(k, start):
+                    return False
+            return True
+        finally:
+            world.restore_state(standing)
+            world.remove_state(standing)
+
+    def _bare_motion(self) -> list[dict[int, float]]:
+        """With ``commit_baseline``: how far (m) each placed stone moves when the structure as
+        it is, without the stone being committed, is put through the commit's stand test and
+        then each of its tilts, in a copy of the world built from its stones' state with all of
+        them dynamic (:meth:`~drystack.physics.World.from_snapshot`); measured once a placement
+        (the structure is the same for all its commits). A commit's checks then allow each
+        placed stone that much more than ``commit_tolerance_m`` (``plan_drift_m`` for the
+        drift check), and the new stone as much as the most of those it touches, so that they
+        judge what the new stone changes, not the creep the engine gives a tall structure by
+        itself."""
+        if self._bare is not None:
+            return self._bare
+        cfg = self.config
+        bodies = list(self.placed)
+        stones = {s.id: s for s in self.stones}
+        with World.from_snapshot(self.world.snapshot(), stones, cfg.physics) as copy:
+            copy.set_dynamic_only(None)
+            start = {b: copy.pose(b) for b in bodies}
+            copy.step(int(round(cfg.commit_seconds / cfg.physics.timestep_s)))
+            out = [copy.moves(start)]
+            if cfg.tilt_test_deg > 0:
+                self._tilt_test(
+                    copy, bodies, lambda k, start: out.append(copy.moves(start)) or True
+                )
+        self._bare = out
+        return out
 
     def _candidates(
         self, stone: Stone, poses: list[FeasiblePose], course: int, role: str
