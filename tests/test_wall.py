@@ -140,11 +140,27 @@ def test_a_wall_of_candidates_settled_on_a_frozen_structure_stands_rebuilt(shale
 
 
 def test_commits_judged_against_the_structures_own_motion_still_stand(shale_stones):
+    from drystack.planner import WallPlanner
+
+    seen = []
+
+    class Recording(WallPlanner):
+        def _commit(self, stone, chosen, course):
+            seen.append((frozenset(self.placed), self._bare_motion()))
+            return super()._commit(stone, chosen, course)
+
     config = replace(CONFIG, commit_baseline=True)
-    plan = plan_wall(shale_stones, replace(WALL, courses=2), config=config, seed=4)
+    plan = Recording(shale_stones, replace(WALL, courses=2), None, config, 4).plan()
     assert plan.parameters["planner"]["commit_baseline"] is True
     assert len(plan.stones_per_course()) == 2
     assert verify(plan, seconds=2.0).passed
+    # the structure's own motion: the stand test and each of the four tilts, for every placed
+    # stone (none before the first), small where the structure stands
+    assert len(seen) >= len(plan.steps) and not seen[0][0] and seen[0][1] == [{}] * 5
+    for placed, bare in seen:
+        assert len(bare) == 5 and all(set(d) == placed for d in bare)
+        assert all(0.0 <= m < config.commit_tolerance_m for d in bare for m in d.values())
+    assert any(m > 0.0 for _, bare in seen for d in bare for m in d.values())
     assert "commit_baseline" not in PlannerConfig().to_json()  # off: plans as before
 
 

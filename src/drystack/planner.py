@@ -292,9 +292,9 @@ class PlannerConfig:
     than their limits as it moves when the structure without the new stone is put through the
     stand and tilt tests (:meth:`WallPlanner._bare_motion`), the new stone as much as the most
     of the stones it touches. A tall wall creeps by itself: on the 1 m, 6-course wall of blocks
-    (``benchmarks/speed.py --long-wall-kind block``) five courses, rebuilt, moved 2.4 mm
-    standing 2 s and 3.3 mm under the 3 deg tilt, and the sixth course's commits failed the
-    3 mm limit; with it that wall got 10 / 11 / 10 / 11 / 11 / 2 stones per course against
+    (``benchmarks/speed.py --long-wall-kind block``) the sixth course's commits failed the 3 mm
+    limit, and five courses of such a wall (a probe at 250 solver iterations), rebuilt, moved
+    2.4 mm standing 2 s and 3.3 mm under the 3 deg tilt with no stone added; with it that wall got 10 / 11 / 10 / 11 / 11 / 2 stones per course against
     10 / 11 / 10 / 11 / 7 / 1, and failed verify (13.7 mm)."""
 
     feasible: FeasibleConfig = field(
@@ -930,8 +930,8 @@ class WallPlanner:
             if failure is None and cfg.plan_drift_m is not None:
                 planned = {world.body_of(st.stone): st.pose for st in self.steps}
                 planned[body] = chosen.pose.pose
-                drifted = world.held_still(planned, cfg.plan_drift_m, bare and bare[0])
-                failure = None if drifted else "drift"
+                on_plan = world.held_still(planned, cfg.plan_drift_m, bare and bare[0])
+                failure = None if on_plan else "drift"
             if failure is None and cfg.rebuilt_stand_s > 0:
                 kept = self._stands_as_planned(stone, chosen.pose.pose, course)
                 failure = None if kept else "rebuilt"
