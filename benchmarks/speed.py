@@ -656,7 +656,11 @@ def main() -> None:
         tables.append(table)
     payload["seconds"] = time.perf_counter() - t0
     name = args.name or (
-        ("speed-long-wall" if args.long_wall_kind == "shale" else f"speed-long-wall-{kind}")
+        (
+            "speed-long-wall"
+            if args.long_wall_kind == "shale"
+            else f"speed-long-wall-{args.long_wall_kind}"
+        )
         if args.only_long_wall
         else "speed-walls"
         if args.no_candidates

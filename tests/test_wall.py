@@ -142,12 +142,16 @@ def test_a_wall_of_candidates_settled_on_a_frozen_structure_stands_rebuilt(shale
 def test_commits_judged_against_the_structures_own_motion_still_stand(shale_stones):
     from drystack.planner import WallPlanner
 
-    seen = []
+    seen, allowed = [], []
 
     class Recording(WallPlanner):
         def _commit(self, stone, chosen, course):
             seen.append((frozenset(self.placed), self._bare_motion()))
             return super()._commit(stone, chosen, course)
+
+        def _still(self, poses, allowance=None):
+            allowed.append((set(poses), allowance))
+            return super()._still(poses, allowance)
 
     config = replace(CONFIG, commit_baseline=True)
     plan = Recording(shale_stones, replace(WALL, courses=2), None, config, 4).plan()
@@ -161,6 +165,8 @@ def test_commits_judged_against_the_structures_own_motion_still_stand(shale_ston
         assert len(bare) == 5 and all(set(d) == placed for d in bare)
         assert all(0.0 <= m < config.commit_tolerance_m for d in bare for m in d.values())
     assert any(m > 0.0 for _, bare in seen for d in bare for m in d.values())
+    # the stand and tilt tests allowed every stone, the new one too, its measure
+    assert allowed and all(a is not None and set(a) == bodies for bodies, a in allowed)
     assert "commit_baseline" not in PlannerConfig().to_json()  # off: plans as before
 
 
@@ -818,6 +824,8 @@ def test_bonded_spans_lay_a_stones_far_end_clear_of_the_joints_below():
     assert "bond_spans_m" not in Wall().to_json()
     with pytest.raises(ValueError):
         Wall(bond_spans_m=0.0)
+    with pytest.raises(ValueError, match="tight"):
+        Wall(bond_spans_m=0.02, joint_m=None)
 
 
 def test_quoins_turn_the_corner_stones_across_and_along_the_wall_course_by_course():

@@ -688,8 +688,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--commit-baseline",
         action=argparse.BooleanOptionalAction,
         default=planner.commit_baseline,
-        help="judge a commit by what the new stone changes: allow each placed stone the motion "
-        "the structure shows without it in the commit's stand and tilt tests "
+        help="judge a commit by what the new stone changes: the stand, tilt, fresh and drift "
+        "checks allow each placed stone the motion the structure shows without it in the stand "
+        "and tilt tests "
         f"(default {'on' if planner.commit_baseline else 'off'})",
     )
     wall.add_argument(

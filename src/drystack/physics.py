@@ -492,14 +492,8 @@ class World:
     ) -> bool:
         """Whether every body of ``poses`` ({body: pose then}) is within ``tolerance_m`` of it,
         or with ``allowance`` ({body: m}) within ``tolerance_m`` plus the body's allowance."""
-        if allowance is None:
-            return all(
-                translation_distance(p, self.pose(b)) <= tolerance_m for b, p in poses.items()
-            )
-        return all(
-            translation_distance(p, self.pose(b)) <= tolerance_m + allowance.get(b, 0.0)
-            for b, p in poses.items()
-        )
+        allowance = allowance or {}  # adding 0.0 leaves the tolerance as it is
+        return all(m <= tolerance_m + allowance.get(b, 0.0) for b, m in self.moves(poses).items())
 
     def moves(self, poses: dict[int, Pose]) -> dict[int, float]:
         """How far (m) each body of ``poses`` ({body: pose then}) is from it."""

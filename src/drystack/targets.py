@@ -136,6 +136,11 @@ class Wall:
             raise ValueError("bond_m must be a positive length (None: off)")
         if self.bond_spans_m is not None and not self.bond_spans_m > 0:
             raise ValueError("bond_spans_m must be a positive length (None: off)")
+        if self.bond_spans_m is not None and self.joint_m is None:
+            raise ValueError(
+                "bond_spans_m needs stones laid tight (joint_m): it turns a stone "
+                "laid from its neighbour or the wall's end"
+            )
 
     def to_json(self) -> dict:
         d = asdict(self)
