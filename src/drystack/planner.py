@@ -997,9 +997,14 @@ class WallPlanner:
             reseed=False,
         )
         rng = np.random.default_rng(self.rng.integers(2**63))
-        stones = {s.id: s for s in self.stones}
-        with World.from_snapshot(self.world.snapshot(), stones, cfg.physics) as copy:
+        with self._world_copy() as copy:
             return bears(copy, probe, body, region, config, rng, cfg.bed_probes, self.pool)
+
+    def _world_copy(self) -> World:
+        """A copy of the planning world built from its stones' state
+        (:meth:`~drystack.physics.World.from_snapshot`), for tests that must leave it as it is."""
+        stones = {s.id: s for s in self.stones}
+        return World.from_snapshot(self.world.snapshot(), stones, self.config.physics)
 
     def _still(self, poses: dict, allowance: dict[int, float] | None = None) -> bool:
         return self.world.held_still(poses, self.config.commit_tolerance_m, allowance)
@@ -1047,8 +1052,7 @@ class WallPlanner:
             return self._bare
         cfg = self.config
         bodies = list(self.placed)
-        stones = {s.id: s for s in self.stones}
-        with World.from_snapshot(self.world.snapshot(), stones, cfg.physics) as copy:
+        with self._world_copy() as copy:
             copy.set_dynamic_only(None)
             start = {b: copy.pose(b) for b in bodies}
             copy.step(int(round(cfg.commit_seconds / cfg.physics.timestep_s)))
