@@ -58,14 +58,14 @@ from drystack.cli import candidate_pool
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
 from drystack.geometry import rotation_angle, translation_distance
-from drystack.physics import Snapshot, World
+from drystack.physics import PhysicsConfig, Snapshot, World
 from drystack.plan import load_plan, save_plan
 from drystack.planner import PlannerConfig, plan_wall
 from drystack.stonegen import KINDS, generate_mesh
 from drystack.stones import stone_from_mesh
 from drystack.support import SupportConfig
 from drystack.targets import Wall
-from drystack.verify import verify
+from drystack.verify import planned_physics, verify
 
 SPARE_STONES = 1.0
 """Stones beyond K, per stone of K, offered to :func:`common.build_columns` (some find no
@@ -292,6 +292,13 @@ SETTINGS = {
     # changes (PLANNER_FIELDS; PlannerConfig.commit_baseline): a tall structure creeps by itself
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
     "commit baseline": _frozen,
+    # ... give up after 5 empty, frozen, in an engine whose contacts keep their friction anchors
+    # (PLANNER_FIELDS; PhysicsConfig.friction_anchor): stones that stick stop creeping
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
+    "anchored": _frozen,
+    # ... and the commit checks judging what the new stone changes
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
+    "anchored, commit baseline": _frozen,
 }
 PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 3 empty": {
@@ -316,6 +323,14 @@ PLANNER_FIELDS = {
     "first course headers, frozen": {"max_empty_trials": 5, "header_courses": (0,)},
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
     "commit baseline": {"max_empty_trials": 5, "commit_baseline": True},
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
+    "anchored": {"max_empty_trials": 5, "physics": PhysicsConfig(friction_anchor=True)},
+    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen, "
+    "anchored, commit baseline": {
+        "max_empty_trials": 5,
+        "physics": PhysicsConfig(friction_anchor=True),
+        "commit_baseline": True,
+    },
 }
 """The :class:`~drystack.planner.PlannerConfig` fields a setting changes, beside its feasible
 settings (:data:`SETTINGS`)."""
@@ -398,7 +413,15 @@ def plan_one(
     folder = run_folder(setting, seed, wall, budget, runs_dir, kind)
     done = folder / "result.json"
     if done.exists():
-        return json.loads(done.read_text())
+        result = json.loads(done.read_text())
+        if config.physics != PhysicsConfig() and "verify_default_engine_passed" not in result:
+            # kept before walls were verified at their own engine settings: the verify it has
+            # was at the default ones
+            plan = load_plan(folder / "plan.json")
+            result["verify_default_engine_passed"] = result["verify_passed"]
+            result["verify_passed"] = verify(plan, 5.0, 0.01, planned_physics(plan)).passed
+            atomic_write_json(done, result)
+        return result
     stones = [
         stone_from_mesh(generate_mesh(kind, seed, i), f"{kind}-{i:03d}") for i in range(n_stones)
     ]
@@ -411,7 +434,8 @@ def plan_one(
         seconds = time.perf_counter() - t0
     plan = load_plan(save_plan(plan, folder / "plan.json"))
     t1 = time.perf_counter()
-    ver = verify(plan, seconds=5.0, tolerance_m=0.01)
+    physics = planned_physics(plan)  # as `drystack verify` rebuilds it
+    ver = verify(plan, seconds=5.0, tolerance_m=0.01, physics=physics)
     result = {
         "setting": setting,
         "kind": kind,
@@ -427,6 +451,8 @@ def plan_one(
         "verify_passed": ver.passed,
         "verify_seconds": time.perf_counter() - t1,
     }
+    if physics != PhysicsConfig():  # and in the engine as it is by default: a stricter test
+        result["verify_default_engine_passed"] = verify(plan, seconds=5.0, tolerance_m=0.01).passed
     atomic_write_json(done, result)
     return result
 
@@ -503,6 +529,16 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
     return table, {"walls": payload, "speedups": speedups}
 
 
+def verdict(run: dict) -> str:
+    """A wall's verify result, and at the default engine settings where it was planned with
+    others."""
+    out = "passed" if run["verify_passed"] else "FAILED"
+    default = run.get("verify_default_engine_passed")
+    if default is not None:
+        out += f" ({'passed' if default else 'FAILED'} at the default engine)"
+    return out
+
+
 def long_wall_section(
     seed: int,
     n_stones: int,
@@ -529,16 +565,18 @@ def long_wall_section(
             "candidates",
             "planning s",
             "s/stone",
+            "verify s",
         ],
         [
             [
                 r["setting"],
                 "-".join(str(n) for n in r["stones_per_course"]),
                 r["stones"],
-                "passed" if r["verify_passed"] else "FAILED",
+                verdict(r),
                 r["candidates"],
                 f"{r['planning_seconds']:.0f}",
                 f"{r['seconds_per_stone']:.1f}",
+                f"{r['verify_seconds']:.0f}",
             ]
             for r in runs
         ],

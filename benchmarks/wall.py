@@ -50,7 +50,9 @@ and releases those that promise the best support (``FeasibleConfig.screen_factor
 (``Wall.bond_m``), ``--bond-spans MM`` releases a stone laid from a side only turned so that its
 far end breaks joint by MM (``Wall.bond_spans_m``), ``--quoins on`` lays the corner stones across and along the wall course by
 course (``PlannerConfig.quoins``), ``--dynamics frozen`` settles the candidates on a static
-structure, the commit checks standing it dynamic (``FeasibleConfig.dynamics``). Their results
+structure, the commit checks standing it dynamic (``FeasibleConfig.dynamics``), ``--anchors on``
+plans in an engine whose contacts keep their friction anchors (``PhysicsConfig.friction_anchor``;
+every wall is verified and shaken at the engine settings it was planned with). Their results
 are written to results/wall-load-test.*, results/wall-reseat.*, results/wall-bed12.*,
 results/wall-contacts.*, results/wall-bed12-contacts.*, results/wall-drift0.*,
 results/wall-trials16.*, results/wall-unlevelled.*, results/wall-frozen.* and so on. Each set of
@@ -80,7 +82,7 @@ from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
 from drystack.support import SupportConfig
 from drystack.targets import Wall
-from drystack.verify import shake, verify
+from drystack.verify import planned_physics, shake, verify
 
 
 def settings(
@@ -111,6 +113,7 @@ def settings(
     bond_spans_mm: float | None = None,
     quoins: bool | None = None,
     dynamics: str | None = None,
+    anchors: bool | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
@@ -177,6 +180,8 @@ def settings(
         config, name = _override(
             config, name, "level_courses", level, "-level" if level else "-unlevelled"
         )
+    physics, name = _override(config.physics, name, "friction_anchor", anchors, "-anchored")
+    config = replace(config, physics=physics)
     if support is not None and support != config.support.method:
         config = replace(config, support=SupportConfig(method=support))
         name += f"-{support}"
@@ -225,8 +230,11 @@ def run_one(
     stones = stage_stones(stones, folder)
     plan = plan_wall(stones, wall, config=config, seed=seed)
     plan = load_plan(save_plan(plan, folder / "plan.json"))  # verify what the file says
-    ver = verify(plan, seconds=5.0, tolerance_m=0.01)
-    sh = shake(plan, amplitude_m=shake_mm / 1000, frequency_hz=shake_hz, seconds=5.0)
+    physics = planned_physics(plan)  # as `drystack verify` rebuilds it
+    ver = verify(plan, seconds=5.0, tolerance_m=0.01, physics=physics)
+    sh = shake(
+        plan, amplitude_m=shake_mm / 1000, frequency_hz=shake_hz, seconds=5.0, physics=physics
+    )
     per = plan.stones_per_course()
     result = {
         "seed": seed,
@@ -287,6 +295,7 @@ def main() -> None:
     ap.add_argument("--bond-spans", type=positive_float, default=None, metavar="MM")
     ap.add_argument("--quoins", choices=("on", "off"), default=None)
     ap.add_argument("--dynamics", choices=DYNAMICS, default=None)
+    ap.add_argument("--anchors", choices=("on", "off"), default=None)
     args = ap.parse_args()
     name, config, wall = settings(
         args.load_test,
@@ -316,6 +325,7 @@ def main() -> None:
         args.bond_spans,
         None if args.quoins is None else args.quoins == "on",
         args.dynamics,
+        None if args.anchors is None else args.anchors == "on",
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

@@ -185,6 +185,7 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
         "--bond-spans",
         "20",
         "--commit-baseline",
+        "--friction-anchor",
     ]
     for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean):
         with pytest.raises(Stop):
@@ -201,6 +202,7 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
     assert default.feasible.dynamics == "full" and leaner.feasible.dynamics == "frozen"
     assert walls[0].bond_spans_m is None and walls[-1].bond_spans_m == pytest.approx(0.02)
     assert not default.commit_baseline and leaner.commit_baseline
+    assert not default.physics.friction_anchor and leaner.physics.friction_anchor
     assert default.physics == PlannerConfig().physics
     assert fast.physics.timestep_s == 1 / 480
     for name in ("max_settle_steps", "hold_steps", "max_drop_steps"):

@@ -7,7 +7,7 @@ import pytest
 from drystack.feasible import FeasibleConfig, Region, evaluate_starts, place, release_poses
 from drystack.parallel import CandidatePool
 from drystack.physics import World
-from drystack.planner import PlannerConfig, plan_wall
+from drystack.planner import PlannerConfig, WallPlanner
 from drystack.targets import Wall
 
 FLAT = FeasibleConfig(orientations_per_position=3, sampler="flat", flat_yaw_spread_deg=30.0)
@@ -102,20 +102,36 @@ def test_a_pool_of_workers_finds_what_one_process_finds(shale_stones, dynamics):
     assert seen[-1] == (len(starts), len(starts))
 
 
-@pytest.mark.parametrize("reseat", [False, True])
-def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones, reseat):
-    wall = Wall(length_m=0.2, thickness_m=0.07, courses=1)
+@pytest.mark.parametrize("reseat, baseline", [(False, False), (True, False), (True, True)])
+def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones, reseat, baseline):
+    # with the commit baseline a worker measures the structure's own motion while the planner
+    # runs the commit's tests: the second course's commits read it
+    wall = Wall(length_m=0.2, thickness_m=0.07, courses=2 if baseline else 1)
     config = PlannerConfig(
         feasible=FeasibleConfig(sampler="flat", orientations_per_position=2, reseed=True),
         max_trials=2,
         reseat=reseat,
+        commit_baseline=baseline,
     )
-    serial = plan_wall(shale_stones, wall, config=config, seed=4)
+    measured = {None: [], "pool": []}
+
+    class Recording(WallPlanner):
+        def _commit(self, stone, chosen, course):
+            failure = super()._commit(stone, chosen, course)
+            if baseline:
+                measured["pool" if self.pool else None].append(self._bare_motion().all())
+            return failure
+
+    serial = Recording(shale_stones, wall, None, config, 4).plan()
     with CandidatePool(2) as pool:
-        parallel = plan_wall(shale_stones, wall, config=config, seed=4, pool=pool)
+        parallel = Recording(shale_stones, wall, None, config, 4, pool=pool).plan()
     assert serial.steps, serial.metrics
     assert [(s.stone, s.pose) for s in serial.steps] == [(s.stone, s.pose) for s in parallel.steps]
     assert serial.metrics["placements"] == parallel.metrics["placements"]
+    # the structure's own motion a worker measured is the planner's, bit for bit
+    assert measured[None] == measured["pool"]
+    if baseline:
+        assert any(m > 0.0 for run in measured[None] for d in run for m in d.values())
 
 
 def test_a_pool_needs_a_worker():

@@ -4,7 +4,7 @@ import trimesh
 from shapes import u_block
 
 from drystack.geometry import Pose, rotation_angle, translation_distance
-from drystack.physics import World
+from drystack.physics import PhysicsConfig, World
 from drystack.stones import stone_from_mesh
 
 
@@ -144,6 +144,37 @@ def test_friction_is_the_coefficient_between_two_stones():
             w.step(240)
             results[mu] = translation_distance(start, w.pose(b))
     assert results[0.4] > 0.05 and results[0.8] < 0.005
+
+
+def test_friction_anchors_stop_a_sticking_box_creeping_but_not_a_sliding_one():
+    """On a 10 deg slope (friction 0.8) a box sticks; without anchors it creeps a little from
+    1 s to 10 s, with them not at all. On 30 deg with friction 0.4 it slides either way."""
+
+    def creep(anchor: bool, deg: float, mu: float) -> tuple[float, float]:
+        plank = stone_from_mesh(trimesh.creation.box([0.4, 0.2, 0.02]), "plank").with_physics(
+            friction=mu
+        )
+        box = stone_from_mesh(trimesh.creation.box([0.05, 0.05, 0.05]), "box").with_physics(
+            friction=mu
+        )
+        with World(PhysicsConfig(friction_anchor=anchor)) as w:
+            tilt = Pose.from_arrays(
+                (0, 0, 0.1),
+                trimesh.transformations.quaternion_from_euler(0, np.radians(deg), 0)[[1, 2, 3, 0]],
+            )
+            w.add_stone(plank, tilt, static=True)
+            start = Pose.from_arrays(
+                tilt.p + tilt.rotation.apply([0, 0, 1]) * 0.0365, tilt.quat_xyzw
+            )
+            b = w.add_stone(box, start)
+            w.step(240)
+            at_1s = w.pose(b)
+            w.step(240 * 9)
+            return translation_distance(start, at_1s), translation_distance(at_1s, w.pose(b))
+
+    assert creep(False, 10, 0.8)[1] > 2e-5
+    assert creep(True, 10, 0.8)[1] < 1e-6
+    assert creep(True, 30, 0.4)[0] > 0.05 and creep(False, 30, 0.4)[0] > 0.05
 
 
 def test_stone_pose_is_the_centre_of_mass_frame():

@@ -297,6 +297,7 @@ def test_a_tower_is_planned_and_its_height_measured_at_the_engine_rate_asked(
 
 def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower):
     from drystack.physics import PhysicsConfig
+    from drystack.planner import PlannerConfig
     from drystack.verify import planned_physics
 
     def recorded(**physics):
@@ -306,6 +307,10 @@ def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower
     assert planned_physics(fast).timestep_s == pytest.approx(1 / 480)
     assert planned_physics(fast).solver_iterations == PhysicsConfig().solver_iterations
     assert planned_physics(recorded(solver_iterations=120.0)).solver_iterations == 120
+    anchored = CONFIG.to_json() | {"physics": PhysicsConfig(friction_anchor=True).to_json()}
+    assert planned_physics(replace(short_tower, parameters={"planner": anchored})).friction_anchor
+    for off in (CONFIG, PlannerConfig()):  # off: recorded as before it existed
+        assert "friction_anchor" not in off.to_json()["physics"]
     odd = (
         {"timestep_s": "fast"},
         {"timestep_s": 0},
@@ -315,6 +320,8 @@ def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower
         {"solver_iterations": 0},
         {"timestep_s": 10**400},
         {"timestep_s": True},
+        {"friction_anchor": 1},
+        {"friction_anchor": "yes"},
     )
     for physics in odd:  # each odd value falls back to the default, never an error
         assert planned_physics(recorded(**physics)) == PhysicsConfig()

@@ -146,7 +146,7 @@ def test_commits_judged_against_the_structures_own_motion_still_stand(shale_ston
 
     class Recording(WallPlanner):
         def _commit(self, stone, chosen, course):
-            seen.append((frozenset(self.placed), self._bare_motion()))
+            seen.append((frozenset(self.placed), self._bare_motion().all()))
             return super()._commit(stone, chosen, course)
 
         def _still(self, poses, allowance=None):
@@ -168,6 +168,30 @@ def test_commits_judged_against_the_structures_own_motion_still_stand(shale_ston
     # the stand and tilt tests allowed every stone, the new one too, its measure
     assert allowed and all(a is not None and set(a) == bodies for bodies, a in allowed)
     assert "commit_baseline" not in PlannerConfig().to_json()  # off: plans as before
+
+
+def test_a_wall_planned_with_friction_anchors_is_verified_with_them(
+    shale_stones, tmp_path, monkeypatch
+):
+    from drystack.physics import PhysicsConfig, World
+    from drystack.verify import planned_physics
+
+    worlds = []
+    init = World.__init__
+
+    def spy(self, config=PhysicsConfig(), ground=True):
+        worlds.append(config)
+        init(self, config, ground)
+
+    monkeypatch.setattr(World, "__init__", spy)
+    config = replace(CONFIG, physics=PhysicsConfig(friction_anchor=True))
+    plan = load_plan(
+        save_plan(plan_wall(shale_stones, WALL, config=config, seed=4), tmp_path / "p.json")
+    )
+    assert plan.steps and worlds and all(c.friction_anchor for c in worlds)
+    assert plan.parameters["planner"]["physics"]["friction_anchor"] is True
+    assert planned_physics(plan) == config.physics
+    assert verify(plan, seconds=2.0, physics=planned_physics(plan)).passed
 
 
 def test_a_failed_commit_check_is_recorded_by_name(shale_stones):

@@ -332,6 +332,7 @@ def cmd_wall(args) -> int:
         commit_baseline=args.commit_baseline,
     )
     config = config.at_rate(args.physics_hz)  # the same settings at the default rate
+    config = replace(config, physics=replace(config.physics, friction_anchor=args.friction_anchor))
     policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
         plan = plan_wall(
@@ -466,7 +467,8 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
 
 def add_physics_rate(p: argparse.ArgumentParser) -> None:
     """``--physics-hz``: the engine's rate for a planning command (see
-    :func:`drystack.feasible.at_engine_rate`)."""
+    :func:`drystack.feasible.at_engine_rate`), and ``--friction-anchor``
+    (:attr:`drystack.physics.PhysicsConfig.friction_anchor`)."""
     from drystack.physics import PhysicsConfig
 
     p.add_argument(
@@ -475,6 +477,14 @@ def add_physics_rate(p: argparse.ArgumentParser) -> None:
         default=1.0 / PhysicsConfig().timestep_s,
         help="engine steps a second (default %(default)g); the feasible test's step counts are "
         "scaled with it, so that its durations stay the same, and the plan is verified at it",
+    )
+    p.add_argument(
+        "--friction-anchor",
+        action=argparse.BooleanOptionalAction,
+        default=PhysicsConfig().friction_anchor,
+        help="keep each contact's friction anchor, so that stones held by static friction do not "
+        "creep (Bullet's friction anchors; the plan is verified with them) "
+        f"(default {'on' if PhysicsConfig().friction_anchor else 'off'})",
     )
 
 
@@ -849,7 +859,9 @@ def build_parser() -> argparse.ArgumentParser:
         "--workers",
         type=positive_int,
         default=1,
-        help="processes that evaluate each placement's candidates (the same plan, bit for bit)",
+        help="processes that evaluate each placement's candidates and run the commit checks' "
+        "fresh stand (and with --commit-baseline the structure's own motion) beside the "
+        "planner (the same plan, bit for bit)",
     )
     wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
     wall.add_argument("--out", required=True, metavar="DIR")

@@ -294,7 +294,7 @@ class ExecutionConfig:
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
 
     def to_json(self) -> dict:
-        return asdict(self)
+        return asdict(self) | {"physics": self.physics.to_json()}
 
 
 @dataclass(frozen=True)

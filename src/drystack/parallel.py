@@ -6,6 +6,12 @@ a :class:`~drystack.physics.Snapshot` of the planner's world and evaluates a sha
 release poses, and the poses it keeps are those the planner's own process would have kept,
 bit for bit. The shares are handed out a few at a time, so a worker that draws fast
 candidates (early exits) takes more of them.
+
+Between runs of candidates the workers also take the planner's commit work that does not need
+its world, each job in a world built afresh from a snapshot so that it moves as a copy built in
+the planner's process would (:meth:`CandidatePool.start_stand`: the fresh stand;
+:meth:`CandidatePool.start_bare_motion`: the structure's own motion of the commit baseline),
+while the planner runs the tests that do; a run of candidates first waits for their answers.
 """
 
 from __future__ import annotations
@@ -25,7 +31,7 @@ from multiprocessing.connection import Connection, wait
 from drystack.errors import DrystackError
 from drystack.feasible import FeasibleConfig, FeasibleRun, evaluate_starts
 from drystack.geometry import Pose
-from drystack.physics import Snapshot, World
+from drystack.physics import Snapshot, World, rebuilt_moves
 from drystack.stones import Stone
 
 CHUNKS_PER_WORKER = 4
@@ -52,6 +58,7 @@ class CandidatePool:
         self._recv: list[Connection] = []
         self._known: list[set] = []
         self._busy = False
+        self._jobs: dict[int, _Job] = {}  # worker -> the job it is running for the planner
         try:
             for _ in range(workers):
                 proc = subprocess.Popen(
@@ -91,6 +98,8 @@ class CandidatePool:
         through a chunk) and a :class:`~drystack.errors.DrystackError` says so."""
         if not self._procs:
             raise DrystackError("this pool of candidate workers is closed")
+        for job in list(self._jobs.values()):  # their answers first: a worker's line is its job's
+            job.wait()
         self._busy = True
         try:
             run = self._evaluate(world, snapshot, stone, starts, config, progress)
@@ -99,6 +108,55 @@ class CandidatePool:
             raise
         self._busy = False
         return run
+
+    def start_bare_motion(self, world: World, bodies: list[int], config) -> BareMotionJob:
+        """Start :func:`drystack.planner.bare_motion` of ``bodies`` in a copy of ``world``
+        built from its snapshot (``config``: the planner's settings) on a worker, and return
+        at once; the job's :meth:`~BareMotionJob.stand` and :meth:`~BareMotionJob.all` wait
+        for what they need. A copy built in the planner's own process from the same snapshot
+        moves the same, bit for bit (:meth:`~drystack.physics.World.from_snapshot`)."""
+        return self._start(BareMotionJob, world, (list(bodies), config))
+
+    def start_stand(self, world: World, bodies: list[int], seconds: float) -> StandJob:
+        """Start :func:`drystack.physics.rebuilt_moves` of ``bodies`` standing ``seconds`` in a
+        copy of ``world`` built from its snapshot on a worker, and return at once; the job's
+        :meth:`~StandJob.moves` waits for the answer."""
+        return self._start(StandJob, world, (list(bodies), seconds))
+
+    def _start(self, kind: type[_Job], world: World, args: tuple):
+        if not self._procs:
+            raise DrystackError("this pool of candidate workers is closed")
+        w = next((w for w in range(self.workers) if w not in self._jobs), None)
+        if w is None:  # every worker has a job: the oldest's answers first
+            w = next(iter(self._jobs))
+            self._jobs[w].wait()
+        stones = list(world.stone_bodies.values())
+        new = [s for s in stones if _stone_key(s) not in self._known[w]]
+        snapshot = world.snapshot()
+        msg = ("job", kind.name, snapshot, [_stone_key(s) for s in stones], new, world.config)
+        try:
+            self._send[w].send((*msg, *args))
+        except OSError:
+            self.close()
+            raise DrystackError(f"candidate worker {w + 1} stopped") from None
+        self._known[w].update(_stone_key(s) for s in new)
+        job = kind(self, w, snapshot)
+        self._jobs[w] = job
+        return job
+
+    def _answer(self, w: int) -> tuple:
+        """The next answer of worker ``w``'s job."""
+        try:
+            status, payload = self._recv[w].recv()
+        except (EOFError, OSError):
+            self.close()
+            raise DrystackError(f"candidate worker {w + 1} stopped") from None
+        if status == "error":
+            self.close()
+            raise DrystackError(f"candidate worker {w + 1} failed: {payload}")
+        if status == "ok":
+            del self._jobs[w]
+        return status, payload
 
     def _evaluate(self, world, snapshot, stone, starts, config, progress) -> FeasibleRun:
         stones = list(world.stone_bodies.values())
@@ -157,6 +215,8 @@ class CandidatePool:
     def close(self) -> None:
         """Stop the workers: at once if they are in the middle of a run, else when they have
         read the stop message."""
+        self._busy = self._busy or bool(self._jobs)
+        self._jobs = {}
         for conn in self._send:
             try:
                 if not self._busy:
@@ -184,6 +244,72 @@ class CandidatePool:
         self.close()
 
 
+class _Job:
+    """Work a pool's worker does for the planner while it goes on (:meth:`CandidatePool._start`):
+    ``snapshot`` is the state of the world it was started from."""
+
+    name = ""
+
+    def __init__(self, pool: CandidatePool, worker: int, snapshot: Snapshot):
+        self._pool, self._worker, self.snapshot = pool, worker, snapshot
+        self._done = False
+
+    def wait(self) -> None:
+        """Until the job is done."""
+        while not self._done:
+            self._receive()
+
+    def _receive(self) -> None:
+        status, payload = self._pool._answer(self._worker)
+        self._done = status == "ok"
+        self._take(status, payload)
+
+    def _take(self, status: str, payload) -> None:
+        raise NotImplementedError
+
+
+class BareMotionJob(_Job):
+    """A structure's own motion being measured by a pool's worker
+    (:meth:`CandidatePool.start_bare_motion`): a :class:`drystack.planner.BareMotion`."""
+
+    name = "bare"
+    _stand: dict[int, float] | None = None
+    _all: list[dict[int, float]] | None = None
+
+    def stand(self) -> dict[int, float]:
+        """The stand test's motion, {body: m}, waiting for it if need be."""
+        while self._stand is None:
+            self._receive()
+        return self._stand
+
+    def all(self) -> list[dict[int, float]]:
+        """The stand's and then each tilt's motion, waiting for them if need be."""
+        self.wait()
+        return self._all
+
+    def _take(self, status: str, payload) -> None:
+        if status == "stand":
+            self._stand = payload
+        else:
+            self._stand, self._all = payload[0], payload
+
+
+class StandJob(_Job):
+    """Stones standing in a copy of the world on a pool's worker
+    (:meth:`CandidatePool.start_stand`)."""
+
+    name = "stand"
+    _moves: dict[int, float] | None = None
+
+    def moves(self) -> dict[int, float]:
+        """How far (m) each body moved, waiting for it if need be."""
+        self.wait()
+        return self._moves
+
+    def _take(self, status: str, payload) -> None:
+        self._moves = payload
+
+
 def _main() -> None:
     """A worker process: messages on stdin, answers on what was stdout; anything the engine
     prints goes to stderr."""
@@ -205,6 +331,10 @@ def _serve(conn: Connection, answer: Connection) -> None:
             break
         if msg is None:
             break
+        if msg[0] == "job":
+            if not _serve_job(msg, stones, answer):
+                break
+            continue
         try:
             key, snapshot, keys, new, physics, stone_id, starts, config = msg
             for s in new:
@@ -226,3 +356,34 @@ def _serve(conn: Connection, answer: Connection) -> None:
             break
     if world is not None:
         world.close()
+
+
+def _serve_job(msg: tuple, stones: dict[tuple, Stone], answer: Connection) -> bool:
+    """A job of :meth:`CandidatePool._start`, in a world built afresh from its snapshot: a
+    ``bare`` job answers ("stand", {body: m}) as soon as the stand is measured, then ("ok",
+    [stand, tilts...]); a ``stand`` job ("ok", {body: m}); either ("error", message) if it
+    fails. False if the planner has gone."""
+    from drystack.planner import bare_motion
+
+    _, kind, snapshot, keys, new, physics, *args = msg
+    try:
+        for s in new:
+            stones[_stone_key(s)] = s
+        by_id = {k[0]: stones[k] for k in keys}
+        if kind == "bare":
+            bodies, config = args
+            with World.from_snapshot(snapshot, by_id, physics) as world:
+                out = bare_motion(world, bodies, config, lambda m: answer.send(("stand", m)))
+        else:
+            bodies, seconds = args
+            out = rebuilt_moves(snapshot, by_id, physics, bodies, seconds)
+        reply = ("ok", out)
+    except OSError:
+        return False
+    except Exception as err:  # reported to the planner, which raises it
+        reply = ("error", f"{type(err).__name__}: {err}")
+    try:
+        answer.send(reply)
+    except OSError:
+        return False
+    return True

@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import importlib
 import math
-from dataclasses import dataclass
+from dataclasses import asdict, dataclass
 from pathlib import Path
 from types import ModuleType
 
@@ -41,6 +41,13 @@ class PhysicsConfig:
     coefficient: two stones of friction 0.7 then meet with 0.7, and in general with the
     geometric mean of their coefficients. ``ground_friction`` is the ground's coefficient in
     the same sense.
+
+    With ``friction_anchor`` (beyond the paper; off by default) every stone's contacts keep
+    their anchor points and the solver corrects the drift of a contact held by static friction
+    (Bullet's friction anchors): stacked stones that stick stop creeping. Standing 8 s with
+    nothing added, a five-course wall of 49 blocks rebuilt from its plan crept 4.7 mm without
+    anchors and 1.0 mm with them (``benchmarks/creep.py``, ``results/creep.md``); a stone whose
+    friction is too low for its slope still slides.
     """
 
     timestep_s: float = 1.0 / 240.0
@@ -50,6 +57,15 @@ class PhysicsConfig:
     restitution: float = 0.0
     rolling_friction: float = 0.0
     spinning_friction: float = 0.0
+    friction_anchor: bool = False
+
+    def to_json(self) -> dict:
+        """The settings as a dict; ``friction_anchor`` only when on, so that the record of
+        settings made before it existed (and the cache names hashed from it) stays the same."""
+        d = asdict(self)
+        if not d["friction_anchor"]:
+            del d["friction_anchor"]
+        return d
 
 
 @dataclass(frozen=True)
@@ -284,6 +300,7 @@ class World:
             rollingFriction=self.config.rolling_friction,
             spinningFriction=self.config.spinning_friction,
             activationState=pb.ACTIVATION_STATE_DISABLE_SLEEPING,
+            frictionAnchor=int(self.config.friction_anchor),
             physicsClientId=c,
         )
         self._stones[b] = stone
@@ -479,10 +496,8 @@ class World:
         engine's contact warm start, a stone balanced only with it topples. This world is left
         as it is."""
         stones = {s.id: s for s in self._stones.values()}
-        with World.from_snapshot(self.snapshot(), stones, self.config) as copy:
-            start = {b: copy.pose(b) for b in bodies}
-            copy.step(int(round(seconds / self.config.timestep_s)))
-            return copy.held_still(start, tolerance_m, allowance)
+        moves = rebuilt_moves(self.snapshot(), stones, self.config, bodies, seconds)
+        return within(moves, tolerance_m, allowance)
 
     def held_still(
         self,
@@ -492,8 +507,7 @@ class World:
     ) -> bool:
         """Whether every body of ``poses`` ({body: pose then}) is within ``tolerance_m`` of it,
         or with ``allowance`` ({body: m}) within ``tolerance_m`` plus the body's allowance."""
-        allowance = allowance or {}  # adding 0.0 leaves the tolerance as it is
-        return all(m <= tolerance_m + allowance.get(b, 0.0) for b, m in self.moves(poses).items())
+        return within(self.moves(poses), tolerance_m, allowance)
 
     def moves(self, poses: dict[int, Pose]) -> dict[int, float]:
         """How far (m) each body of ``poses`` ({body: pose then}) is from it."""
@@ -523,3 +537,27 @@ class World:
             for k, h in enumerate(hits):
                 out[start + k] = h[3][2] if h[0] >= 0 else 0.0
         return out
+
+
+def within(
+    moves: dict[int, float], tolerance_m: float, allowance: dict[int, float] | None = None
+) -> bool:
+    """Whether every body of ``moves`` ({body: m moved}) moved no more than ``tolerance_m``,
+    with ``allowance`` ({body: m}) no more than ``tolerance_m`` plus the body's allowance."""
+    allowance = allowance or {}  # adding 0.0 leaves the tolerance as it is
+    return all(m <= tolerance_m + allowance.get(b, 0.0) for b, m in moves.items())
+
+
+def rebuilt_moves(
+    snapshot: Snapshot,
+    stones: dict[str, Stone],
+    config: PhysicsConfig,
+    bodies: list[int],
+    seconds: float,
+) -> dict[int, float]:
+    """How far (m) each of ``bodies`` moves standing ``seconds`` in a world built from
+    ``snapshot`` (:meth:`World.from_snapshot`), in this process or another alike."""
+    with World.from_snapshot(snapshot, stones, config) as copy:
+        start = {b: copy.pose(b) for b in bodies}
+        copy.step(int(round(seconds / config.timestep_s)))
+        return copy.moves(start)

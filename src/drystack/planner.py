@@ -12,7 +12,7 @@ from __future__ import annotations
 import time
 from collections.abc import Callable
 from dataclasses import asdict, dataclass, field, replace
-from typing import TYPE_CHECKING
+from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
@@ -28,7 +28,7 @@ from drystack.feasible import (
 )
 from drystack.features import pose_features
 from drystack.geometry import Pose, rotation_angle, translation_distance
-from drystack.physics import PhysicsConfig, Snapshot, World
+from drystack.physics import PhysicsConfig, Snapshot, World, within
 from drystack.plan import Plan, Step
 from drystack.policies import WALL_FILTERS, Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone, check_stone_order
@@ -295,7 +295,12 @@ class PlannerConfig:
     (``benchmarks/speed.py --long-wall-kind block``) the sixth course's commits failed the 3 mm
     limit, and five courses of such a wall (a probe at 250 solver iterations), rebuilt, moved
     2.4 mm standing 2 s and 3.3 mm under the 3 deg tilt with no stone added; with it that wall got 10 / 11 / 10 / 11 / 11 / 2 stones per course against
-    10 / 11 / 10 / 11 / 7 / 1, and failed verify (13.7 mm)."""
+    10 / 11 / 10 / 11 / 7 / 1, and failed verify (13.7 mm): allowed, the creep added up. With
+    friction anchors as well (:attr:`~drystack.physics.PhysicsConfig.friction_anchor`), which
+    stop the creep, that wall got six full courses, 11 / 10 / 11 / 10 / 11 / 11, and verifies
+    (README, "Speed"). With a pool of workers the structure's motion is measured by a worker
+    while this process runs the commit's stand test, and (baseline or not) the fresh stand by
+    another while it runs the tilts."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
@@ -404,6 +409,7 @@ class PlannerConfig:
             del d["quoins"]
         if not d["commit_baseline"]:
             del d["commit_baseline"]
+        d["physics"] = self.physics.to_json()
         if d["feasible"]["release_heights"] == "rays":
             del d["feasible"]["release_heights"]
         if d["feasible"]["screen_factor"] == 1:
@@ -469,7 +475,7 @@ class WallPlanner:
         self.pool = pool
         self.rng = np.random.default_rng(seed)
         self.records: list[PlacementRecord] = []
-        self._bare: list[dict[int, float]] | None = None
+        self._bare: BareMotion | None = None
         self._mean_mass_kg = float(np.mean([s.mass_kg for s in stones]))
         self.reserved = reserved_for_top(stones, config.reserve_top_stones)
 
@@ -887,6 +893,13 @@ class WallPlanner:
         dt = cfg.physics.timestep_s
         bare = self._bare_motion() if cfg.commit_baseline else None  # before the stone is in
         before = world.save_state()
+
+        def allowance(k: int) -> dict[int, float]:
+            """The structure's own motion in the k-th test (0 the stand, 1-4 the tilts), and
+            for the new stone as much as the most of the stones it rests on."""
+            d = bare.stand() if k == 0 else bare.all()[k]
+            return d | {body: max((d.get(t, 0.0) for t in chosen.pose.touching), default=0.0)}
+
         try:
             out = place(world, stone, chosen.pose, cfg.feasible_for(course))
             if (
@@ -895,18 +908,17 @@ class WallPlanner:
                 raise RuntimeError("replaying a feasible pose did not reproduce it")
             body = world.body(stone)
             bodies = [*self.placed, body]
-            if bare is not None:
-                # the new stone may move as much as the stones it rests on
-                bare = [
-                    d | {body: max((d.get(t, 0.0) for t in chosen.pose.touching), default=0.0)}
-                    for d in bare
-                ]
             poses = {b: world.pose(b) for b in bodies}
             world.step(int(round(cfg.commit_seconds / dt)))
-            failure = None if self._still(poses, bare and bare[0]) else "stand"
+            failure = None if self._still(poses, bare and allowance(0)) else "stand"
+            fresh_job = None
+            if failure is None and cfg.fresh_stand_s > 0 and self.pool is not None:
+                # the fresh check stands the world as it is now (the tilt and load tests leave
+                # it so): a worker runs it while this process runs the tilts
+                fresh_job = self.pool.start_stand(world, bodies, cfg.fresh_stand_s)
             if failure is None and cfg.tilt_test_deg > 0:
                 held = self._tilt_test(
-                    world, bodies, lambda k, start: self._still(start, bare and bare[1 + k])
+                    world, bodies, lambda k, start: self._still(start, bare and allowance(1 + k))
                 )
                 failure = None if held else "tilt"
             if failure is None and cfg.load_test_weights > 0:
@@ -923,14 +935,18 @@ class WallPlanner:
                 failure = None if carried else "load"
             if failure is None and cfg.fresh_stand_s > 0:
                 # as the next placement's candidates will see it (World.refresh)
-                fresh = world.stands_rebuilt(
-                    bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m, bare and bare[0]
-                )
+                allowed = bare and allowance(0)
+                if fresh_job is not None and fresh_job.snapshot == world.snapshot():
+                    fresh = within(fresh_job.moves(), cfg.commit_tolerance_m, allowed)
+                else:
+                    fresh = world.stands_rebuilt(
+                        bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m, allowed
+                    )
                 failure = None if fresh else "fresh"
             if failure is None and cfg.plan_drift_m is not None:
                 planned = {world.body_of(st.stone): st.pose for st in self.steps}
                 planned[body] = chosen.pose.pose
-                on_plan = world.held_still(planned, cfg.plan_drift_m, bare and bare[0])
+                on_plan = world.held_still(planned, cfg.plan_drift_m, bare and allowance(0))
                 failure = None if on_plan else "drift"
             if failure is None and cfg.rebuilt_stand_s > 0:
                 kept = self._stands_as_planned(stone, chosen.pose.pose, course)
@@ -1010,59 +1026,28 @@ class WallPlanner:
         return self.world.held_still(poses, self.config.commit_tolerance_m, allowance)
 
     def _tilt_test(self, world: World, bodies: list[int], held) -> bool:
-        """The commit's tilt test in ``world``: from its state now, the base tilted
-        ``tilt_test_deg`` toward each of the four horizontal directions in turn (a lateral pull
-        of g sin(tilt), ``tilt_test_s`` each, the state restored between), ``held(k, start)``
-        ({body: pose at the start of the k-th}) saying whether ``bodies`` held; whether all
-        did, stopping at the first that did not. ``world`` is left in its state before."""
-        cfg = self.config
-        standing = world.save_state()
-        g = cfg.physics.gravity_m_s2
-        a = np.radians(cfg.tilt_test_deg)
-        try:
-            for k, (dx, dy) in enumerate(((1, 0), (0, 1), (-1, 0), (0, -1))):
-                world.restore_state(standing)
-                start = {b: world.pose(b) for b in bodies}
-                world.pb.setGravity(
-                    g * np.sin(a) * dx,
-                    g * np.sin(a) * dy,
-                    -g * np.cos(a),
-                    physicsClientId=world.client,
-                )
-                world.step(int(round(cfg.tilt_test_s / cfg.physics.timestep_s)))
-                world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
-                if not held(k, start):
-                    return False
-            return True
-        finally:
-            world.restore_state(standing)
-            world.remove_state(standing)
+        return tilt_test(world, bodies, held, self.config)
 
-    def _bare_motion(self) -> list[dict[int, float]]:
+    def _bare_motion(self) -> BareMotion:
         """With ``commit_baseline``: how far (m) each placed stone moves when the structure as
         it is, without the stone being committed, is put through the commit's stand test and
-        then each of its tilts, in a copy of the world built from its stones' state with all of
-        them dynamic (:meth:`~drystack.physics.World.from_snapshot`); measured once a placement
-        (the structure is the same for all its commits). A commit's checks then allow each
-        placed stone that much more than ``commit_tolerance_m`` (``plan_drift_m`` for the
-        drift check), and the new stone as much as the most of those it touches, so that they
-        judge what the new stone changes, not the creep the engine gives a tall structure by
-        itself."""
-        if self._bare is not None:
-            return self._bare
-        cfg = self.config
-        bodies = list(self.placed)
-        with self._world_copy() as copy:
-            copy.set_dynamic_only(None)
-            start = {b: copy.pose(b) for b in bodies}
-            copy.step(int(round(cfg.commit_seconds / cfg.physics.timestep_s)))
-            out = [copy.moves(start)]
-            if cfg.tilt_test_deg > 0:
-                self._tilt_test(
-                    copy, bodies, lambda k, start: out.append(copy.moves(start)) or True
-                )
-        self._bare = out
-        return out
+        then each of its tilts (:func:`bare_motion`, in a copy of the world built from its
+        stones' state); measured once a placement (the structure is the same for all its
+        commits). A commit's checks then allow each placed stone that much more than
+        ``commit_tolerance_m`` (``plan_drift_m`` for the drift check), and the new stone as
+        much as the most of those it touches, so that they judge what the new stone changes,
+        not the creep the engine gives a tall structure by itself. With a pool of workers it is
+        measured by one of them (:meth:`~drystack.parallel.CandidatePool.start_bare_motion`)
+        while this process runs the commit's own tests: the same numbers, from the same
+        snapshot."""
+        if self._bare is None:
+            bodies = list(self.placed)
+            if self.pool is not None:
+                self._bare = self.pool.start_bare_motion(self.world, bodies, self.config)
+            else:
+                with self._world_copy() as copy:
+                    self._bare = MeasuredMotion(bare_motion(copy, bodies, self.config))
+        return self._bare
 
     def _candidates(
         self, stone: Stone, poses: list[FeasiblePose], course: int, role: str
@@ -1135,6 +1120,78 @@ class WallPlanner:
         """Placed stones are dynamic and settle a little under new ones: keep their records current."""
         for b, p in list(self.placed.items()):
             self.placed[b] = self._placed_stone(b, p.course, p.role)
+
+
+def tilt_test(world: World, bodies: list[int], held, config: PlannerConfig) -> bool:
+    """The commit's tilt test in ``world``: from its state now, the base tilted
+    ``config.tilt_test_deg`` toward each of the four horizontal directions in turn (a lateral
+    pull of g sin(tilt), ``tilt_test_s`` each, the state restored between), ``held(k, start)``
+    ({body: pose at the start of the k-th}) saying whether ``bodies`` held; whether all did,
+    stopping at the first that did not. ``world`` is left in its state before."""
+    standing = world.save_state()
+    g = config.physics.gravity_m_s2
+    a = np.radians(config.tilt_test_deg)
+    try:
+        for k, (dx, dy) in enumerate(((1, 0), (0, 1), (-1, 0), (0, -1))):
+            world.restore_state(standing)
+            start = {b: world.pose(b) for b in bodies}
+            world.pb.setGravity(
+                g * np.sin(a) * dx,
+                g * np.sin(a) * dy,
+                -g * np.cos(a),
+                physicsClientId=world.client,
+            )
+            world.step(int(round(config.tilt_test_s / config.physics.timestep_s)))
+            world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
+            if not held(k, start):
+                return False
+        return True
+    finally:
+        world.restore_state(standing)
+        world.remove_state(standing)
+
+
+def bare_motion(
+    world: World,
+    bodies: list[int],
+    config: PlannerConfig,
+    on_stand: Callable[[dict[int, float]], None] | None = None,
+) -> list[dict[int, float]]:
+    """How far (m) each of ``bodies`` moves when ``world`` (a copy, used up), all its stones
+    made dynamic, stands ``config.commit_seconds`` and then is put through each tilt of
+    :func:`tilt_test`: [stand, tilt +x, +y, -x, -y] (only the stand without a tilt test),
+    the stand's passed to ``on_stand`` as soon as it is known."""
+    world.set_dynamic_only(None)
+    start = {b: world.pose(b) for b in bodies}
+    world.step(int(round(config.commit_seconds / config.physics.timestep_s)))
+    out = [world.moves(start)]
+    if on_stand is not None:
+        on_stand(out[0])
+    if config.tilt_test_deg > 0:
+        tilt_test(world, bodies, lambda k, start: out.append(world.moves(start)) or True, config)
+    return out
+
+
+class BareMotion(Protocol):
+    """The structure's own motion (:func:`bare_motion`) as a commit reads it: :meth:`stand`
+    (the stand test's, {body: m}) and :meth:`all` (the stand's, then each tilt's)."""
+
+    def stand(self) -> dict[int, float]: ...
+
+    def all(self) -> list[dict[int, float]]: ...
+
+
+class MeasuredMotion:
+    """A :class:`BareMotion` measured in this process."""
+
+    def __init__(self, measures: list[dict[int, float]]):
+        self._measures = measures
+
+    def stand(self) -> dict[int, float]:
+        return self._measures[0]
+
+    def all(self) -> list[dict[int, float]]:
+        return self._measures
 
 
 def bed_tilt_deg(stone: Stone, pose: Pose) -> float:

@@ -144,6 +144,7 @@ class TowerConfig:
         # the paper's, so that the committed run folders still resume
         if d["stone_order"] == "random":
             del d["stone_order"]
+        d["physics"] = self.physics.to_json()
         if d["verify_commit_s"] == 0.0:
             del d["verify_commit_s"], d["verify_tolerance_m"]
         if self.lookahead == LookaheadConfig():

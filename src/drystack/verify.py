@@ -117,7 +117,13 @@ def planned_physics(plan: Plan) -> PhysicsConfig:
     defaults = asdict(PhysicsConfig())
     known = {}
     for k, v in recorded.items():
-        if k not in defaults or isinstance(v, bool) or not isinstance(v, (int, float)):
+        if k not in defaults:
+            continue
+        if isinstance(defaults[k], bool):
+            if isinstance(v, bool):
+                known[k] = v
+            continue
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
             continue
         try:
             value = type(defaults[k])(v)
