@@ -7,10 +7,11 @@ Two measures, each anchored against not, in the same run:
   first second (settling, or sliding where the friction is below the slope's tangent) and in
   the nine seconds after (creep, where it sticks);
 - a planned wall rebuilt from its plan (``--plan``; default the long wall of 120 blocks that
-  ``benchmarks/speed.py --only-long-wall --long-wall-kind block`` plans with the frozen
-  setting, planned here if it is not in results/speed-runs/), its first ``--courses`` courses
-  with nothing added: the most any stone moves standing 2 s, and 8 s, and under the planner's
-  commit tilt test (3 deg toward +x, +y, -x, -y, 0.5 s each, from the state after the 2 s).
+  ``benchmarks/speed.py --only-long-wall --long-wall-kind block`` plans with its setting
+  ``<G5>, frozen, reseated``, planned here if it is not in results/speed-runs/), its first
+  ``--courses`` courses with nothing added: the most any stone moves standing 2 s, and 8 s,
+  and under the planner's commit tilt test (3 deg toward +x, +y, -x, -y, 0.5 s each, from the
+  state after the 2 s).
 
     python benchmarks/creep.py [--plan PLAN] [--courses 5]
 
@@ -21,6 +22,7 @@ from __future__ import annotations
 
 import argparse
 import time
+from dataclasses import replace
 from pathlib import Path
 
 import numpy as np
@@ -31,13 +33,12 @@ from drystack.argtypes import positive_int
 from drystack.geometry import Pose, translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import load_plan
+from drystack.planner import PlannerConfig, tilt_test
 from drystack.stones import stone_from_mesh
 from drystack.verify import planned_physics, rebuild
 
-TILT_DEG = 3.0
-TILT_S = 0.5
-DIRECTIONS = ((1, 0), (0, 1), (-1, 0), (0, -1))
 DIRECTION_NAMES = ("+x", "+y", "-x", "-y")
+"""The directions of :func:`drystack.planner.tilt_test`'s tilts, in its order."""
 
 
 def box_on_slope(deg: float, mu: float, anchor: bool) -> tuple[float, float]:
@@ -70,20 +71,10 @@ def wall_creep(plan, courses: int, anchor: bool) -> dict:
         start = {b: w.pose(b) for b in bodies}
         w.step(int(round(2.0 / dt)))
         stand_2s = max(w.moves(start).values())
-        standing = w.save_state()
-        g, a = physics.gravity_m_s2, np.radians(TILT_DEG)
         tilts = []
-        for dx, dy in DIRECTIONS:
-            w.restore_state(standing)
-            at = {b: w.pose(b) for b in bodies}
-            w.pb.setGravity(
-                g * np.sin(a) * dx, g * np.sin(a) * dy, -g * np.cos(a), physicsClientId=w.client
-            )
-            w.step(int(round(TILT_S / dt)))
-            w.pb.setGravity(0, 0, -g, physicsClientId=w.client)
-            tilts.append(max(w.moves(at).values()))
-        w.restore_state(standing)
-        w.step(int(round(6.0 / dt)))
+        config = replace(PlannerConfig(), physics=physics)  # the commit's tilt test
+        tilt_test(w, bodies, lambda k, at: tilts.append(max(w.moves(at).values())) or True, config)
+        w.step(int(round(6.0 / dt)))  # from the state after the 2 s, as the tilt test leaves it
         stand_8s = max(w.moves(start).values())
     return {
         "stones": len(bodies),
@@ -94,7 +85,8 @@ def wall_creep(plan, courses: int, anchor: bool) -> dict:
 
 
 def default_plan() -> Path:
-    """The long block wall's plan of speed.py's frozen setting, planned if it is not kept."""
+    """The long block wall's plan of speed.py's ``<G5>, frozen, reseated``, planned if it is
+    not kept."""
     import speed
 
     from drystack.targets import Wall

@@ -414,12 +414,10 @@ def plan_one(
     done = folder / "result.json"
     if done.exists():
         result = json.loads(done.read_text())
-        if config.physics != PhysicsConfig() and "verify_default_engine_passed" not in result:
-            # kept before walls were verified at their own engine settings: the verify it has
-            # was at the default ones
-            plan = load_plan(folder / "plan.json")
-            result["verify_default_engine_passed"] = result["verify_passed"]
-            result["verify_passed"] = verify(plan, 5.0, 0.01, planned_physics(plan)).passed
+        if "verify_max_m" not in result and (folder / "plan.json").exists():
+            # kept before walls were verified at their own engine settings (and the largest
+            # displacement kept): verified again
+            result |= verified(load_plan(folder / "plan.json"))
             atomic_write_json(done, result)
         return result
     stones = [
@@ -433,9 +431,6 @@ def plan_one(
         plan = plan_wall(stones, wall, config=config, seed=seed, pool=pool)
         seconds = time.perf_counter() - t0
     plan = load_plan(save_plan(plan, folder / "plan.json"))
-    t1 = time.perf_counter()
-    physics = planned_physics(plan)  # as `drystack verify` rebuilds it
-    ver = verify(plan, seconds=5.0, tolerance_m=0.01, physics=physics)
     result = {
         "setting": setting,
         "kind": kind,
@@ -448,13 +443,28 @@ def plan_one(
         "candidates": plan.metrics["candidates"],
         "planning_seconds": seconds,
         "seconds_per_stone": seconds / max(1, len(plan.steps)),
-        "verify_passed": ver.passed,
-        "verify_seconds": time.perf_counter() - t1,
-    }
-    if physics != PhysicsConfig():  # and in the engine as it is by default: a stricter test
-        result["verify_default_engine_passed"] = verify(plan, seconds=5.0, tolerance_m=0.01).passed
+    } | verified(plan)
     atomic_write_json(done, result)
     return result
+
+
+def verified(plan) -> dict:
+    """``plan`` verified (5 s, 10 mm) at the engine settings it records, as ``drystack verify``
+    rebuilds it, timed; where those are not the default ones, also at the default ones (a
+    stricter test where they stop the engine's creep)."""
+    t0 = time.perf_counter()
+    physics = planned_physics(plan)
+    ver = verify(plan, seconds=5.0, tolerance_m=0.01, physics=physics)
+    out = {
+        "verify_passed": ver.passed,
+        "verify_max_m": ver.max_displacement_m,
+        "verify_seconds": time.perf_counter() - t0,
+    }
+    if physics != PhysicsConfig():
+        default = verify(plan, seconds=5.0, tolerance_m=0.01)
+        out["verify_default_engine_passed"] = default.passed
+        out["verify_default_engine_max_m"] = default.max_displacement_m
+    return out
 
 
 def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RUNS):
@@ -532,11 +542,14 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
 def verdict(run: dict) -> str:
     """A wall's verify result, and at the default engine settings where it was planned with
     others."""
-    out = "passed" if run["verify_passed"] else "FAILED"
+    out = f"{'passed' if run['verify_passed'] else 'FAILED'} ({run['verify_max_m'] * 1e3:.1f} mm"
     default = run.get("verify_default_engine_passed")
     if default is not None:
-        out += f" ({'passed' if default else 'FAILED'} at the default engine)"
-    return out
+        out += (
+            f"; {'passed' if default else 'FAILED'} at the default engine, "
+            f"{run['verify_default_engine_max_m'] * 1e3:.1f} mm"
+        )
+    return out + ")"
 
 
 def long_wall_section(

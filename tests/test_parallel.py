@@ -5,8 +5,8 @@ import numpy as np
 import pytest
 
 from drystack.feasible import FeasibleConfig, Region, evaluate_starts, place, release_poses
-from drystack.parallel import CandidatePool
-from drystack.physics import World
+from drystack.parallel import CandidatePool, StandJob
+from drystack.physics import World, rebuilt_moves
 from drystack.planner import PlannerConfig, WallPlanner
 from drystack.targets import Wall
 
@@ -103,9 +103,9 @@ def test_a_pool_of_workers_finds_what_one_process_finds(shale_stones, dynamics):
 
 
 @pytest.mark.parametrize("reseat, baseline", [(False, False), (True, False), (True, True)])
-def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones, reseat, baseline):
-    # with the commit baseline a worker measures the structure's own motion while the planner
-    # runs the commit's tests: the second course's commits read it
+def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones, reseat, baseline, monkeypatch):
+    # a worker stands the fresh copy of each commit and, with the commit baseline, measures
+    # the structure's own motion while the planner runs the commit's tests
     wall = Wall(length_m=0.2, thickness_m=0.07, courses=2 if baseline else 1)
     config = PlannerConfig(
         feasible=FeasibleConfig(sampler="flat", orientations_per_position=2, reseed=True),
@@ -113,25 +113,62 @@ def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones, reseat, base
         reseat=reseat,
         commit_baseline=baseline,
     )
-    measured = {None: [], "pool": []}
+    measured = {None: [], "pool": []}  # the commits' measures, read after the plan
 
     class Recording(WallPlanner):
         def _commit(self, stone, chosen, course):
             failure = super()._commit(stone, chosen, course)
             if baseline:
-                measured["pool" if self.pool else None].append(self._bare_motion().all())
+                measured["pool" if self.pool else None].append(self._bare)
             return failure
 
+    stands = []
+    moves = StandJob.moves
+
+    def spy(job):
+        stands.append((job.snapshot, moves(job)))
+        return stands[-1][1]
+
+    monkeypatch.setattr(StandJob, "moves", spy)
     serial = Recording(shale_stones, wall, None, config, 4).plan()
     with CandidatePool(2) as pool:
         parallel = Recording(shale_stones, wall, None, config, 4, pool=pool).plan()
+        own = [[job.all() for job in jobs] for jobs in measured.values()]
     assert serial.steps, serial.metrics
     assert [(s.stone, s.pose) for s in serial.steps] == [(s.stone, s.pose) for s in parallel.steps]
     assert serial.metrics["placements"] == parallel.metrics["placements"]
-    # the structure's own motion a worker measured is the planner's, bit for bit
-    assert measured[None] == measured["pool"]
+    # what the workers measured is what the planner's process measures, bit for bit
+    assert own[0] == own[1]
     if baseline:
-        assert any(m > 0.0 for run in measured[None] for d in run for m in d.values())
+        assert any(m > 0.0 for run in own[0] for d in run for m in d.values())
+    assert len(stands) >= len(parallel.steps)
+    stones = {s.id: s for s in shale_stones}
+    for snapshot, m in stands:
+        assert rebuilt_moves(snapshot, stones, config.physics, list(m), config.fresh_stand_s) == m
+
+
+def test_jobs_wait_for_a_free_worker_and_a_failing_one_is_a_clear_error(shale_stones):
+    from drystack.errors import DrystackError
+    from drystack.geometry import Pose
+
+    stones = {s.id: s for s in shale_stones[:1]}
+    with World() as w, CandidatePool(1) as pool:
+        b = w.add_stone(shale_stones[0], Pose.from_arrays([0, 0, 0.05], [0, 0, 0, 1]))
+        first = pool.start_stand(w, [b], 0.1)
+        second = pool.start_stand(w, [b], 0.2)  # the one worker's first job answers first
+        assert second.moves() == rebuilt_moves(second.snapshot, stones, w.config, [b], 0.2)
+        assert first.moves() == rebuilt_moves(first.snapshot, stones, w.config, [b], 0.1)
+        failing = pool.start_stand(w, [b + 99], 0.1)  # no such body
+        with pytest.raises(DrystackError, match="worker 1 failed"):
+            failing.moves()
+        assert pool.workers == 0
+        with pytest.raises(DrystackError, match="closed"):
+            pool.start_stand(w, [b], 0.1)
+    with World() as w, CandidatePool(1) as pool:  # closed with a job running
+        b = w.add_stone(shale_stones[0], Pose.from_arrays([0, 0, 0.05], [0, 0, 0, 1]))
+        pool.start_stand(w, [b], 5.0)
+        pool.close()
+        assert pool.workers == 0 and not pool._jobs
 
 
 def test_a_pool_needs_a_worker():

@@ -120,7 +120,9 @@ class CandidatePool:
     def start_stand(self, world: World, bodies: list[int], seconds: float) -> StandJob:
         """Start :func:`drystack.physics.rebuilt_moves` of ``bodies`` standing ``seconds`` in a
         copy of ``world`` built from its snapshot on a worker, and return at once; the job's
-        :meth:`~StandJob.moves` waits for the answer."""
+        :meth:`~StandJob.moves` waits for the answer. A job whose answer is not wanted (a
+        commit that failed a test before) still runs to its end: the next run of candidates,
+        or a job started when every worker has one, waits for it."""
         return self._start(StandJob, world, (list(bodies), seconds))
 
     def _start(self, kind: type[_Job], world: World, args: tuple):
@@ -130,30 +132,52 @@ class CandidatePool:
         if w is None:  # every worker has a job: the oldest's answers first
             w = next(iter(self._jobs))
             self._jobs[w].wait()
-        stones = list(world.stone_bodies.values())
-        new = [s for s in stones if _stone_key(s) not in self._known[w]]
         snapshot = world.snapshot()
-        msg = ("job", kind.name, snapshot, [_stone_key(s) for s in stones], new, world.config)
+        stones = list(world.stone_bodies.values())
         try:
-            self._send[w].send((*msg, *args))
-        except OSError:
+            self._post(
+                w,
+                stones,
+                lambda keys, new: ("job", kind.name, snapshot, keys, new, world.config, *args),
+            )
+        except DrystackError:
             self.close()
-            raise DrystackError(f"candidate worker {w + 1} stopped") from None
-        self._known[w].update(_stone_key(s) for s in new)
+            raise
         job = kind(self, w, snapshot)
         self._jobs[w] = job
         return job
 
-    def _answer(self, w: int) -> tuple:
-        """The next answer of worker ``w``'s job."""
+    def _post(self, w: int, stones: list[Stone], message) -> None:
+        """Send worker ``w`` ``message(keys, new)``: the keys of ``stones`` and those of them it
+        has not been sent yet, which it then keeps."""
+        new = [s for s in stones if _stone_key(s) not in self._known[w]]
         try:
-            status, payload = self._recv[w].recv()
+            self._send[w].send(message([_stone_key(s) for s in stones], new))
+        except OSError:
+            raise DrystackError(f"candidate worker {w + 1} stopped") from None
+        self._known[w].update(_stone_key(s) for s in new)
+
+    def _receive(self, w: int) -> tuple:
+        """Worker ``w``'s next answer, (status, *payload), status ``ok`` or another a job's
+        part way; a worker that stopped or failed raises a DrystackError."""
+        try:
+            status, *payload = self._recv[w].recv()
         except (EOFError, OSError):
-            self.close()
             raise DrystackError(f"candidate worker {w + 1} stopped") from None
         if status == "error":
+            raise DrystackError(f"candidate worker {w + 1} failed: {payload[0]}")
+        return status, *payload
+
+    def _answer(self, w: int) -> tuple:
+        """The next answer of worker ``w``'s job, (status, payload); the pool is closed if it
+        failed (or was closed before)."""
+        if not self._procs:
+            raise DrystackError("this pool of candidate workers is closed")
+        try:
+            status, payload = self._receive(w)
+        except DrystackError:
             self.close()
-            raise DrystackError(f"candidate worker {w + 1} failed: {payload}")
+            raise
         if status == "ok":
             del self._jobs[w]
         return status, payload
@@ -173,13 +197,12 @@ class CandidatePool:
             if item is None:
                 return
             c, chunk = item
-            new = [s for s in stones if _stone_key(s) not in self._known[w]]
-            job = (key, snapshot, keys, new, world.config, stone.id, [starts[i] for i in chunk])
-            try:
-                self._send[w].send((*job, config))
-            except OSError:
-                raise DrystackError(f"candidate worker {w + 1} stopped") from None
-            self._known[w].update(_stone_key(s) for s in new)
+            share = [starts[i] for i in chunk]
+            self._post(
+                w,
+                stones,
+                lambda keys, new: (key, snapshot, keys, new, world.config, stone.id, share, config),
+            )
             busy[w] = c
 
         for w in range(self.workers):
@@ -190,12 +213,7 @@ class CandidatePool:
             for conn in wait([self._recv[w] for w in busy]):
                 w = by_conn[id(conn)]
                 c = busy.pop(w)
-                try:
-                    status, *payload = conn.recv()
-                except (EOFError, OSError):
-                    raise DrystackError(f"candidate worker {w + 1} stopped") from None
-                if status != "ok":
-                    raise DrystackError(f"candidate worker {w + 1} failed: {payload[0]}")
+                _, *payload = self._receive(w)
                 answers[c] = tuple(payload)
                 done += len(chunks[c])
                 if progress is not None:
@@ -213,8 +231,8 @@ class CandidatePool:
         return run
 
     def close(self) -> None:
-        """Stop the workers: at once if they are in the middle of a run, else when they have
-        read the stop message."""
+        """Stop the workers: at once if they are in the middle of a run or of a job, else when
+        they have read the stop message."""
         self._busy = self._busy or bool(self._jobs)
         self._jobs = {}
         for conn in self._send:
@@ -366,6 +384,14 @@ def _serve_job(msg: tuple, stones: dict[tuple, Stone], answer: Connection) -> bo
     from drystack.planner import bare_motion
 
     _, kind, snapshot, keys, new, physics, *args = msg
+    gone = []  # the planner, when an answer could not be sent
+
+    def send(reply: tuple) -> None:
+        try:
+            answer.send(reply)
+        except OSError:
+            gone.append(True)
+
     try:
         for s in new:
             stones[_stone_key(s)] = s
@@ -373,17 +399,13 @@ def _serve_job(msg: tuple, stones: dict[tuple, Stone], answer: Connection) -> bo
         if kind == "bare":
             bodies, config = args
             with World.from_snapshot(snapshot, by_id, physics) as world:
-                out = bare_motion(world, bodies, config, lambda m: answer.send(("stand", m)))
+                out = bare_motion(world, bodies, config, lambda m: send(("stand", m)))
         else:
             bodies, seconds = args
             out = rebuilt_moves(snapshot, by_id, physics, bodies, seconds)
         reply = ("ok", out)
-    except OSError:
-        return False
     except Exception as err:  # reported to the planner, which raises it
         reply = ("error", f"{type(err).__name__}: {err}")
-    try:
-        answer.send(reply)
-    except OSError:
-        return False
-    return True
+    if not gone:
+        send(reply)
+    return not gone

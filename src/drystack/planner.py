@@ -298,7 +298,8 @@ class PlannerConfig:
     10 / 11 / 10 / 11 / 7 / 1, and failed verify (13.7 mm): allowed, the creep added up. With
     friction anchors as well (:attr:`~drystack.physics.PhysicsConfig.friction_anchor`), which
     stop the creep, that wall got six full courses, 11 / 10 / 11 / 10 / 11 / 11, and verifies
-    (README, "Speed"). With a pool of workers the structure's motion is measured by a worker
+    with anchors (not at the default engine: a fifth-course block moves more than 10 mm;
+    README, "Speed"). With a pool of workers the structure's motion is measured by a worker
     while this process runs the commit's stand test, and (baseline or not) the fresh stand by
     another while it runs the tilts."""
 
