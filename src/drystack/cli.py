@@ -483,7 +483,8 @@ def add_physics_rate(p: argparse.ArgumentParser) -> None:
         action=argparse.BooleanOptionalAction,
         default=PhysicsConfig().friction_anchor,
         help="keep each contact's friction anchor, so that stones held by static friction do not "
-        "creep (Bullet's friction anchors; the plan is verified with them) "
+        "creep (Bullet's friction anchors; the plan records it and drystack verify rebuilds with "
+        "them) "
         f"(default {'on' if PhysicsConfig().friction_anchor else 'off'})",
     )
 

@@ -918,8 +918,11 @@ class WallPlanner:
                 # it so): a worker runs it while this process runs the tilts
                 fresh_job = self.pool.start_stand(world, bodies, cfg.fresh_stand_s)
             if failure is None and cfg.tilt_test_deg > 0:
-                held = self._tilt_test(
-                    world, bodies, lambda k, start: self._still(start, bare and allowance(1 + k))
+                held = tilt_test(
+                    world,
+                    bodies,
+                    lambda k, start: self._still(start, bare and allowance(1 + k)),
+                    cfg,
                 )
                 failure = None if held else "tilt"
             if failure is None and cfg.load_test_weights > 0:
@@ -1025,9 +1028,6 @@ class WallPlanner:
 
     def _still(self, poses: dict, allowance: dict[int, float] | None = None) -> bool:
         return self.world.held_still(poses, self.config.commit_tolerance_m, allowance)
-
-    def _tilt_test(self, world: World, bodies: list[int], held) -> bool:
-        return tilt_test(world, bodies, held, self.config)
 
     def _bare_motion(self) -> BareMotion:
         """With ``commit_baseline``: how far (m) each placed stone moves when the structure as
