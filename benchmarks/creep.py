@@ -64,7 +64,7 @@ def wall_creep(plan, courses: int, anchor: bool) -> dict:
     """The first ``courses`` courses of ``plan`` rebuilt (at its engine settings, anchors
     ``anchor``): the most any stone moves standing 2 s and 8 s, and in each tilt."""
     plan.steps[:] = [s for s in plan.steps if s.course < courses]
-    physics = PhysicsConfig(**(planned_physics(plan).to_json() | {"friction_anchor": anchor}))
+    physics = replace(planned_physics(plan), friction_anchor=anchor)
     with World(physics) as w:
         bodies = list(rebuild(w, plan).values())
         dt = physics.timestep_s
