@@ -14,7 +14,7 @@ in results/wall-runs/ are not planned again.
                               [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG] [--yaw DEG]
                               [--course-retries N] [--max-tilt DEG] [--screen F]
                               [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
-                              [--min-gap CM] [--bond MM] [--bond-spans MM] [--quoins on|off]
+                              [--min-gap CM] [--bond MM] [--bond-spans MM] [--bond-corners MM] [--quoins on|off]
                               [--dynamics full|local|frozen]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
@@ -48,7 +48,8 @@ and releases those that promise the best support (``FeasibleConfig.screen_factor
 (``PlannerConfig.reseat``), ``--min-gap CM`` sets the smallest gap a course fills
 (``Wall.min_gap_m``), ``--bond MM`` prefers poses that break joint with the course below by MM
 (``Wall.bond_m``), ``--bond-spans MM`` releases a stone laid from a side only turned so that its
-far end breaks joint by MM (``Wall.bond_spans_m``), ``--quoins on`` lays the corner stones across and along the wall course by
+far end breaks joint by MM (``Wall.bond_spans_m``), ``--bond-corners MM`` does so for the corner
+stones only, drawn from the stones that can (``Wall.bond_corners_m``), ``--quoins on`` lays the corner stones across and along the wall course by
 course (``PlannerConfig.quoins``), ``--dynamics frozen`` settles the candidates on a static
 structure, the commit checks standing it dynamic (``FeasibleConfig.dynamics``), ``--anchors on``
 plans in an engine whose contacts keep their friction anchors (``PhysicsConfig.friction_anchor``;
@@ -111,6 +112,7 @@ def settings(
     min_gap_cm: float | None = None,
     bond_mm: float | None = None,
     bond_spans_mm: float | None = None,
+    bond_corners_mm: float | None = None,
     quoins: bool | None = None,
     dynamics: str | None = None,
     anchors: bool | None = None,
@@ -138,6 +140,13 @@ def settings(
         "bond_spans_m",
         None if bond_spans_mm is None else bond_spans_mm / 1000,
         "-bondspans{:g}",
+    )
+    wall, name = _override(
+        wall,
+        name,
+        "bond_corners_m",
+        None if bond_corners_mm is None else bond_corners_mm / 1000,
+        "-bondcorners{:g}",
     )
     if fit_spans is not None and fit_spans != wall.fit_spans:
         wall = replace(wall, fit_spans=fit_spans)
@@ -293,6 +302,7 @@ def main() -> None:
     ap.add_argument("--min-gap", type=positive_float, default=None, metavar="CM")
     ap.add_argument("--bond", type=positive_float, default=None, metavar="MM")
     ap.add_argument("--bond-spans", type=positive_float, default=None, metavar="MM")
+    ap.add_argument("--bond-corners", type=positive_float, default=None, metavar="MM")
     ap.add_argument("--quoins", choices=("on", "off"), default=None)
     ap.add_argument("--dynamics", choices=DYNAMICS, default=None)
     ap.add_argument("--anchors", choices=("on", "off"), default=None)
@@ -323,6 +333,7 @@ def main() -> None:
         args.min_gap,
         args.bond,
         args.bond_spans,
+        args.bond_corners,
         None if args.quoins is None else args.quoins == "on",
         args.dynamics,
         None if args.anchors is None else args.anchors == "on",

@@ -61,6 +61,44 @@ def test_the_lookahead_policy_takes_the_candidate_with_the_most_future_poses():
     assert isinstance(tower_policy("lookahead"), LookaheadPolicy)
 
 
+def test_the_lookahead_filter_takes_the_survivor_with_the_most_future_poses():
+    from drystack.policies import LookaheadTowerFilter
+
+    # area mean 0.002: keeps 0, 1, 2 (not 3, the most future but filtered out); of those the
+    # most future poses: 1 (2 was not looked at, 0 fell)
+    cs = [
+        tcand(0.003, future=-1),
+        tcand(0.003, future=4),
+        tcand(0.003, future=None),
+        tcand(0.0, future=9),
+    ]
+    d = LookaheadTowerFilter().choose(cs, TOWER, RNG)
+    assert d.index == 1
+    assert d.sizes == {"X_F": 4, "X_F1": 3, "X_F2": 3, "X_F3": 3, "looked_ahead": 2, "stood": 1}
+    assert LookaheadTowerFilter().choose(cs[:1] + cs[2:3], TOWER, RNG).index is None
+    assert isinstance(tower_policy("broad-lookahead"), LookaheadTowerFilter)
+
+
+def test_the_lookahead_filter_looks_ahead_at_the_filters_survivors_only():
+    from drystack.policies import LookaheadTowerFilter
+
+    stones = [box("a"), box("b")]
+    config = replace(CONFIG, lookahead=replace(CONFIG.lookahead, candidates=50))
+    policy = LookaheadTowerFilter()
+    planner = TowerPlanner(stones, Tower(footprint_m=0.0), policy, config, seed=1)
+    with World(config.physics) as world:
+        planner.world, planner.placed, planner.remaining = world, [], list(stones)
+        for s in stones:
+            world.body(s)
+        region = planner.tower.region(None)
+        run = feasible_poses(world, stones[0], region, config.feasible, np.random.default_rng(0))
+        cands = [c for c in (planner._candidate(stones[0], fp, None) for fp in run.poses) if c]
+        kept = set(policy.survivors(cands)[0].tolist())
+        assert 0 < len(kept) < len(cands)
+        scored = planner._look_ahead(stones[0], cands, 0)
+    assert {i for i, c in enumerate(scored) if c.future is not None} == kept
+
+
 def box(sid, size=(0.08, 0.06, 0.02)):
     return stone_from_mesh(trimesh.creation.box(size), sid)
 

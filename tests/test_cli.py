@@ -184,6 +184,8 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
         "frozen",
         "--bond-spans",
         "20",
+        "--bond-corners",
+        "15",
         "--commit-baseline",
         "--friction-anchor",
     ]
@@ -201,6 +203,7 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
     assert default.header_courses == () and leaner.header_courses == (0,)  # 1 the first
     assert default.feasible.dynamics == "full" and leaner.feasible.dynamics == "frozen"
     assert walls[0].bond_spans_m is None and walls[-1].bond_spans_m == pytest.approx(0.02)
+    assert walls[0].bond_corners_m is None and walls[-1].bond_corners_m == pytest.approx(0.015)
     assert not default.commit_baseline and leaner.commit_baseline
     assert not default.physics.friction_anchor and leaner.physics.friction_anchor
     assert default.physics == PlannerConfig().physics

@@ -75,3 +75,16 @@ def test_the_engine_rate_reaches_the_planner_and_the_recorded_command():
     assert config.physics.timestep_s == 1 / 480
     assert config.feasible.max_settle_steps == 2 * TowerConfig().feasible.max_settle_steps
     assert "--physics-hz 480 " in _command(fast) and "--physics-hz 240 " in _command(default)
+
+
+def test_friction_anchors_reach_the_tower_planner_and_the_recorded_command():
+    from drystack.bench.commands import _command, _tower_setup
+    from drystack.cli import build_parser
+
+    parse = build_parser().parse_args
+    default = parse(["bench", "towers", "--out", "x"])
+    anchored = parse(["bench", "towers", "--friction-anchor", "--out", "x"])
+    assert not _tower_setup(default)[1].physics.friction_anchor
+    assert _tower_setup(anchored)[1].physics.friction_anchor
+    assert "--friction-anchor " in _command(anchored)
+    assert "--friction-anchor" not in _command(default)

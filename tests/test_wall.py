@@ -852,6 +852,93 @@ def test_bonded_spans_lay_a_stones_far_end_clear_of_the_joints_below():
         Wall(bond_spans_m=0.02, joint_m=None)
 
 
+def test_a_span_misfit_is_how_far_a_stone_turned_flat_falls_short_of_or_exceeds_a_span():
+    import trimesh
+
+    from drystack.planner import span_misfit
+    from drystack.stones import stone_from_mesh
+
+    slab = stone_from_mesh(trimesh.creation.box([0.08, 0.05, 0.03]), "slab")
+    # lying flat it spans 5 cm (turned across the wall) to 9.43 cm (diagonally)
+    assert span_misfit(slab, ((0.06, 0.07),)) == 0.0
+    assert span_misfit(slab, ((0.0, 0.04),)) == pytest.approx(0.01)
+    assert span_misfit(slab, ((0.104, 0.2),)) == pytest.approx(0.104 - np.hypot(0.05, 0.08))
+    assert span_misfit(slab, ((0.0, 0.04), (0.1, 0.2))) == pytest.approx(0.1 - np.hypot(0.05, 0.08))
+
+
+def test_bonded_corners_break_joint_at_the_corners_only():
+    from drystack.targets import PlacedStone
+
+    wall = Wall(length_m=0.32, bond_corners_m=0.02)
+    below = [
+        PlacedStone(1, "a", 0, "corner", (0.05, 0.0, 0.02), (0.0, 0.1)),
+        PlacedStone(2, "b", 0, "middle", (0.15, 0.0, 0.02), (0.102, 0.2)),
+        PlacedStone(3, "c", 0, "corner", (0.26, 0.0, 0.02), (0.205, 0.32)),
+    ]
+    spans = replace(wall, bond_corners_m=None, bond_spans_m=0.02)
+    corner = wall.corner_region("left")
+    # a corner as bond_spans_m would release it; a stone laid from its neighbour as before
+    assert wall.bonded(corner, below, "corner") == spans.bonded(corner, below, "corner")
+    assert wall.bonded(corner, below, "corner").span_m is not None
+    middle = wall.middle_region((0.13, 0.32), "left")
+    assert wall.bonded(middle, below, "middle") is middle
+    assert spans.bonded(middle, below, "middle") is not middle
+    assert "bond_corners_m" not in Wall().to_json()
+    assert wall.to_json()["bond_corners_m"] == 0.02
+    with pytest.raises(ValueError):
+        Wall(bond_corners_m=0.0)
+    with pytest.raises(ValueError, match="tight"):
+        Wall(bond_corners_m=0.02, joint_m=None)
+
+
+class _FirstCourseOnly(Policy):
+    """The paper's filter in the first course; nothing above it (every trial there fails)."""
+
+    name = "first-course-only"
+
+    def __init__(self):
+        from drystack.policies import WallFilter
+
+        self.inner = WallFilter()
+
+    def choose(self, candidates, context, rng):
+        if context.course > 0:
+            return Decision(None, {"X_F": len(candidates)})
+        return self.inner.choose(candidates, context, rng)
+
+
+def test_a_bonded_corner_is_drawn_from_the_stones_that_can_break_joint(shale_stones):
+    from drystack.planner import span_misfit
+    from drystack.targets import PlacedStone
+
+    by_id = {s.id: s for s in shale_stones}
+    config = replace(CONFIG, max_trials=len(shale_stones))
+    for bond in (None, 0.03, 0.035):
+        wall = replace(WALL, courses=2, bond_corners_m=bond)
+        plan = plan_wall(shale_stones, wall, _FirstCourseOnly(), config, seed=4)
+        below = [
+            PlacedStone.at(0, by_id[st.stone], st.pose, st.course, st.role) for st in plan.steps
+        ]
+        assert below and {p.course for p in below} == {0}
+        left = next(
+            p for p in plan.metrics["placements"] if p["course"] == 1 and p["role"] == "corner"
+        )
+        spans = (
+            replace(wall, bond_corners_m=bond or 0.03)
+            .bonded(wall.corner_region("left"), below, "corner")
+            .span_m
+        )
+        left_over = {s.id for s in shale_stones} - {st.stone for st in plan.steps}
+        fits = {i for i in left_over if span_misfit(by_id[i], spans) == 0.0}
+        tried = {t["stone"] for t in left["trials"]}
+        if bond == 0.03:  # some of the stones left can break joint by 3 cm, not all
+            assert fits and fits != left_over and tried == fits
+        elif bond == 0.035:  # none can: every stone left is tried
+            assert not fits and tried == left_over
+        else:  # off: every stone left, bonded or not
+            assert fits != left_over and tried == left_over
+
+
 def test_quoins_turn_the_corner_stones_across_and_along_the_wall_course_by_course():
     quoins = replace(CONFIG, quoins=True)
     for course, yaw in ((0, 90.0), (1, 0.0), (2, 90.0), (3, 0.0)):

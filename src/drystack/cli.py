@@ -284,6 +284,7 @@ def cmd_wall(args) -> int:
             joint_m=args.joint / 1000 if args.joint is not None else None,
             bond_m=args.bond / 1000 if args.bond else None,
             bond_spans_m=args.bond_spans / 1000 if args.bond_spans else None,
+            bond_corners_m=args.bond_corners / 1000 if args.bond_corners else None,
         )
     except ValueError as e:
         raise DrystackError(str(e)) from None
@@ -578,6 +579,15 @@ def build_parser() -> argparse.ArgumentParser:
         help="break joint: above the first course, release a stone laid from a side only turned "
         "so that its far end lies at least MM along the wall from every joint of the course "
         "below (default 0: off)",
+    )
+    wall.add_argument(
+        "--bond-corners",
+        type=non_negative_float,
+        default=0.0,
+        metavar="MM",
+        help="break joint at the corners: above the first course, lay a corner stone long or "
+        "short enough, and turned so, that its inner end lies at least MM along the wall from "
+        "every joint of the course below; the course's other stones follow it (default 0: off)",
     )
     wall.add_argument(
         "--loose-joints",

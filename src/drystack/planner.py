@@ -748,7 +748,7 @@ class WallPlanner:
         self._bare = None  # the structure's own motion, measured at the first commit
         bond = None
         if course > 0:
-            bonded = self.wall.bonded(region, self._course(course - 1))
+            bonded = self.wall.bonded(region, self._course(course - 1), role)
             if bonded is not region:
                 region = bonded
                 bond = region.span_m
@@ -776,6 +776,9 @@ class WallPlanner:
         pool = self.remaining
         if self.reserved and course < self.wall.courses - 1:
             pool = [s for s in self.remaining if s.id not in self.reserved] or self.remaining
+        if bond is not None and role == "corner" and self.wall.bond_spans_m is None:
+            # bond_corners_m: a stone that can span the bonded lengths, where any can
+            pool = [s for s in pool if span_misfit(s, bond) == 0.0] or pool
         order = [pool[i] for i in self.rng.permutation(len(pool))]
         if self.config.stone_order == "broad-first":
             order.sort(key=lambda s: -s.footprint_m2)
@@ -1219,12 +1222,20 @@ def fit_bin(
     length's range is from the nearest of them."""
     thin, middle, long = sorted(stone.extents_m)
     misfit = abs(thin - need_m)
-    reach = float(np.hypot(middle, long))
     if span_m is not None:
-        misfit += max(0.0, middle - span_m, span_m - reach)
+        misfit += span_misfit(stone, ((span_m, span_m),))
     if spans_m:
-        misfit += min(max(0.0, middle - hi, lo - reach) for lo, hi in spans_m)
+        misfit += span_misfit(stone, spans_m)
     return round(misfit / bin_m)
+
+
+def span_misfit(stone: Stone, spans_m: tuple[tuple[float, float], ...]) -> float:
+    """How far (m) the lengths ``stone`` can span along the wall, lying flat and turned (from
+    its middle extent, across the wall, to the diagonal of its two largest), are from the
+    nearest of the intervals ``spans_m``: 0 where it can span one of them."""
+    _, middle, long = sorted(stone.extents_m)
+    reach = float(np.hypot(middle, long))
+    return min(max(0.0, middle - hi, lo - reach) for lo, hi in spans_m)
 
 
 def bears(

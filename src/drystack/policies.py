@@ -373,6 +373,30 @@ class LookaheadPolicy(Policy):
         return Decision(int(top[rng.integers(len(top))]) if len(top) > 1 else top[0], sizes)
 
 
+class LookaheadTowerFilter(TowerFilter):
+    """Beyond the paper: the paper's tower filter, then of the poses it keeps, the one on which
+    the next stones find the most poses: the tower planner looks ahead (as for
+    :class:`LookaheadPolicy`, :class:`~drystack.towers.LookaheadConfig`) at the survivors only,
+    and tries another stone first when the best of them offers the next stones none. Tall block
+    towers stop because nothing dropped on them stays (README, "What ends block towers"): this
+    ranks the filter's poses by that. Survivors not looked at, or that did not stand, are never
+    chosen; ties at random."""
+
+    name = "broad-lookahead"
+
+    def choose(self, candidates, context, rng):
+        idx, sizes = self.survivors(candidates)
+        scored = [int(i) for i in idx if candidates[i].future is not None]
+        sizes["looked_ahead"] = len(scored)
+        scored = [i for i in scored if candidates[i].future >= 0]
+        sizes["stood"] = len(scored)
+        if not scored:
+            return Decision(None, sizes)
+        best = max(candidates[i].future for i in scored)
+        top = [i for i in scored if candidates[i].future == best]
+        return Decision(top[int(rng.integers(len(top)))] if len(top) > 1 else top[0], sizes)
+
+
 def _distance(f: Features) -> float:
     """|r|: the distance from the previous stone's CoM (m); 0 when there is none."""
     return 0.0 if f.distance_to_previous_m is None else float(f.distance_to_previous_m)
@@ -485,13 +509,20 @@ TOWER_METHODS = (
 )
 """The methods of the tower experiment (Fig. 5 and Table 1), in the paper's order."""
 
-EXTRA_TOWER_METHODS = ("broad-filter", "broad-lean", "broad-robust", "broad-area", "lookahead")
+EXTRA_TOWER_METHODS = (
+    "broad-filter",
+    "broad-lean",
+    "broad-robust",
+    "broad-area",
+    "broad-lookahead",
+    "lookahead",
+)
 """Tower methods beyond the paper, not in the paper's ``all``: ``broad-filter``, the paper's
 tower filter with the planner's broadest stones first and every placement verified as rebuilt
 (:data:`drystack.towers.METHOD_PLANNER`); ``broad-lean``, the same planner with the filter
 :data:`LEAN_FILTERS`; ``broad-robust``, the same with :class:`RobustTowerFilter`;
-``broad-area``, the same with :class:`AreaTowerFilter`; and
-``lookahead`` (:class:`LookaheadPolicy`)."""
+``broad-area``, the same with :class:`AreaTowerFilter`; ``broad-lookahead``, the same with
+:class:`LookaheadTowerFilter`; and ``lookahead`` (:class:`LookaheadPolicy`)."""
 
 
 def tower_policy(
@@ -509,6 +540,8 @@ def tower_policy(
         return RobustTowerFilter()
     if method == "broad-area":
         return AreaTowerFilter()
+    if method == "broad-lookahead":
+        return LookaheadTowerFilter()
     if method in ("broad-filter", "broad-lean"):
         policy = TowerFilter(LEAN_FILTERS if method == "broad-lean" else TOWER_FILTERS)
         policy.name = method

@@ -105,6 +105,17 @@ class Wall:
     5 of 18 joints broken by 2 cm (``results/wall-bondspans0.02.md``): the upper corners'
     outer ends came to rest -4 to 18 mm from the wall's end (released within 5 mm of it), and
     the third and fourth courses starve (86 % and 91 % of their candidates slide off, ``moved``).
+
+    ``bond_corners_m`` (beyond the paper; None: off) breaks joint at the corners only, as a
+    mason shifts a course by the length of the stone laid first at its head: above the first
+    course a corner stone is released only turned so that its inner end lies at least this far
+    along the wall from every joint of the course below (:meth:`bonded`), and it is drawn from
+    the stones long or short enough for that (:func:`~drystack.planner.span_misfit`); the
+    middle stones are laid tight from it as before, so the course's joints move with it.
+    ``bond_spans_m``, where set, rules instead. Off by default: with 20 mm seeds 1 and 3 built
+    5 / 4 / 4 / 2 and 5 / 4 / 1 / 4 (failing verify), 1 of 7 and 1 of 6 joints broken by 2 cm
+    (``results/wall-bondcorners0.02.md``): the courses shift, but their joints land within
+    millimetres of the mark, the first course's joints being gaps up to 2 cm wide.
     """
 
     length_m: float = 0.32
@@ -126,6 +137,7 @@ class Wall:
     closing_slack_m: float = 0.01
     bond_m: float | None = None
     bond_spans_m: float | None = None
+    bond_corners_m: float | None = None
 
     kind = "wall"
 
@@ -136,15 +148,22 @@ class Wall:
             raise ValueError("bond_m must be a positive length (None: off)")
         if self.bond_spans_m is not None and not self.bond_spans_m > 0:
             raise ValueError("bond_spans_m must be a positive length (None: off)")
-        if self.bond_spans_m is not None and self.joint_m is None:
-            raise ValueError(
-                "bond_spans_m needs stones laid tight (joint_m): it turns a stone "
-                "laid from its neighbour or the wall's end"
-            )
+        if self.bond_corners_m is not None and not self.bond_corners_m > 0:
+            raise ValueError("bond_corners_m must be a positive length (None: off)")
+        for key in ("bond_spans_m", "bond_corners_m"):
+            if getattr(self, key) is not None and self.joint_m is None:
+                raise ValueError(
+                    f"{key} needs stones laid tight (joint_m): it turns a stone "
+                    "laid from its neighbour or the wall's end"
+                )
 
     def to_json(self) -> dict:
         d = asdict(self)
-        for key in ("bond_m", "bond_spans_m"):  # added later: left off when off, so that
+        for key in (
+            "bond_m",
+            "bond_spans_m",
+            "bond_corners_m",
+        ):  # added later: left off when off, so that
             if d[key] is None:  # plans record what they did before
                 del d[key]
         return {"type": "wall", **d}
@@ -354,17 +373,19 @@ class Wall:
             out.append((reach, self.x1_m))
         return out
 
-    def bonded(self, region: Region, below: list[PlacedStone]) -> Region:
+    def bonded(self, region: Region, below: list[PlacedStone], role: str = "middle") -> Region:
         """``region`` (a stone's near end, :attr:`~drystack.feasible.Region.edge`) with its
         spans narrowed to those that lay the stone's far end at least :attr:`bond_spans_m`
-        along the wall from every joint of the course below (``below``, its stones; the gaps
-        at the wall's ends are no joints), within the spans it had. The near end is taken at
-        the region's middle. ``region`` itself with ``bond_spans_m`` None, for a region of CoM
-        positions (the stone that closes a course: both its ends are its neighbours') and
-        where no span is left."""
-        if self.bond_spans_m is None or region.edge is None:
-            return region
+        (for a ``corner``, without it, :attr:`bond_corners_m`) along the wall from every joint
+        of the course below (``below``, its stones; the gaps at the wall's ends are no joints),
+        within the spans it had. The near end is taken at the region's middle. ``region``
+        itself with neither length set, for a region of CoM positions (the stone that closes a
+        course: both its ends are its neighbours') and where no span is left."""
         d = self.bond_spans_m
+        if d is None and role == "corner":
+            d = self.bond_corners_m
+        if d is None or region.edge is None:
+            return region
         near = 0.5 * (region.x_min + region.x_max)
         sign = 1.0 if region.edge == "min" else -1.0  # the far end lies at near + sign * span
         joints = [(j0, j1) for j0, j1 in self.joints(below) if j0 > self.x0_m and j1 < self.x1_m]

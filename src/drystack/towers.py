@@ -42,6 +42,7 @@ from drystack.policies import (
     Candidate,
     CostPolicy,
     LookaheadPolicy,
+    LookaheadTowerFilter,
     PlacementContext,
     Policy,
     RobustTowerFilter,
@@ -157,6 +158,7 @@ METHOD_PLANNER: dict[str, dict] = {
     "broad-lean": {"stone_order": "broad-first", "verify_commit_s": 5.0},
     "broad-robust": {"stone_order": "broad-first", "verify_commit_s": 5.0},
     "broad-area": {"stone_order": "broad-first", "verify_commit_s": 5.0},
+    "broad-lookahead": {"stone_order": "broad-first", "verify_commit_s": 5.0},
 }
 """Planner settings that are part of a tower method (beyond the paper): ``broad-filter`` tries
 the broadest stones first and keeps a stone only if the plan so far verifies (5 s, as the tower
@@ -423,14 +425,18 @@ class TowerPlanner:
         return out
 
     def _look_ahead(self, stone: Stone, candidates: list[Candidate], level: int):
-        """The candidates, those looked at scored (``future``; see :class:`LookaheadConfig`)."""
+        """The candidates, those looked at scored (``future``; see :class:`LookaheadConfig`):
+        any of them, or with a :class:`~drystack.policies.LookaheadTowerFilter` those its
+        filter keeps."""
         cfg, world = self.config.lookahead, self.world
         if not candidates:
             return candidates
         rng = np.random.default_rng(self.rng.integers(2**63))
         look = np.arange(len(candidates))
+        if isinstance(self.policy, LookaheadTowerFilter):
+            look = np.asarray(self.policy.survivors(candidates)[0], dtype=int)
         if len(look) > cfg.candidates:
-            look = np.sort(rng.choice(len(look), cfg.candidates, replace=False))
+            look = np.sort(rng.choice(look, cfg.candidates, replace=False))
         others = [s for s in self.remaining if s is not stone]
         probes = [others[i] for i in rng.permutation(len(others))[: cfg.probe_stones]]
         probe_seed = int(rng.integers(2**63))
@@ -489,7 +495,7 @@ class TowerPlanner:
         context = PlacementContext(role="tower", course=level)
         record = {"level": level, "placed": None, "trials": []}
         self.records.append(record)
-        lookahead = isinstance(self.policy, LookaheadPolicy)
+        lookahead = isinstance(self.policy, (LookaheadPolicy, LookaheadTowerFilter))
         deferred = []
         order = [self.remaining[i] for i in self.rng.permutation(len(self.remaining))]
         if config.stone_order == "broad-first":

@@ -57,6 +57,7 @@ def _tower_setup(args):
         verify_commit_s=args.verify_commit,
     )
     config = config.at_rate(args.physics_hz)  # the same settings at the default rate
+    config = replace(config, physics=replace(config.physics, friction_anchor=args.friction_anchor))
     return tower, config
 
 
@@ -542,6 +543,7 @@ def _command(args, head: str = "drystack bench towers", selection: str | None = 
         f"--orientations {args.orientations}",
         f"--clearance-mm {args.clearance_mm:g}",
         f"--physics-hz {args.physics_hz:g}",
+        *(["--friction-anchor"] if args.friction_anchor else []),
         f"--max-trials {args.max_trials}",
         f"--dynamics {args.dynamics}",
         f"--support {args.support}",
