@@ -382,6 +382,14 @@ def wall_config(setting: str, budget: int | None = None) -> PlannerConfig:
     return config
 
 
+def default_stones(wall: Wall, kind: str = "shale") -> int:
+    """How many stones the benchmark plans ``wall`` from unless told: 24 for the default wall,
+    80 of shale or 120 of another kind for the long one."""
+    if wall == Wall():
+        return 24
+    return 80 if kind == "shale" else 120
+
+
 def run_folder(
     setting: str,
     seed: int,
@@ -389,12 +397,16 @@ def run_folder(
     budget: int | None = None,
     runs_dir: Path = RUNS,
     kind: str = "shale",
+    n_stones: int | None = None,
 ) -> Path:
     """Where one wall of ``setting`` is kept: named by a hash of its settings, so that a
-    changed default is planned afresh (and by the stones' kind, but for shale)."""
+    changed default is planned afresh (and by the stones' kind, but for shale, and their
+    number, but for :func:`default_stones`)."""
     key = settings_digest(wall_config(setting, budget).to_json())
     name = setting.replace(", ", "-").replace(" ", "-")
     stones = "" if kind == "shale" else f"{kind}-"
+    if n_stones is not None and n_stones != default_stones(wall, kind):
+        name += f"-{n_stones}-stones"
     return runs_dir / f"{stones}{name}-{wall.length_m:g}m-{wall.courses}c-{key}-seed-{seed}"
 
 
@@ -410,7 +422,7 @@ def plan_one(
     """Plan and verify one wall of ``n_stones`` generated stones of ``kind``; the result is
     kept on disk so that a rerun resumes."""
     config = wall_config(setting, budget)
-    folder = run_folder(setting, seed, wall, budget, runs_dir, kind)
+    folder = run_folder(setting, seed, wall, budget, runs_dir, kind, n_stones)
     done = folder / "result.json"
     if done.exists():
         result = json.loads(done.read_text())
@@ -476,7 +488,8 @@ def walls_section(seeds, n_stones, settings=tuple(SETTINGS), runs_dir: Path = RU
     for s in seeds:
         for setting in settings:
             r = plan_one(setting, s, Wall(), n_stones, runs_dir=runs_dir)
-            path = run_folder(setting, s, Wall(), runs_dir=runs_dir) / "plan.json"
+            path = run_folder(setting, s, Wall(), runs_dir=runs_dir, n_stones=n_stones)
+            path = path / "plan.json"
             if path.exists():  # walls cached before plans were kept have no joints column
                 r = r | {"joint_offsets_m": joint_offsets(load_plan(path), Wall())}
             runs[setting].append(r)

@@ -72,6 +72,9 @@ def test_a_region_with_a_span_releases_the_stone_turned_to_fit_it(shale_stones):
         assert np.all(inside[0] | inside[1]) and inside[0].any() and inside[1].any()
         # a span no orientation has: the nearest misses, so the run's size stays the same
         assert spans((2 * long, 3 * long)).min() > long
+    for bad in ((), ((0.05, 0.04),), ((-0.01, 0.02),)):  # none, reversed, negative
+        with pytest.raises(ValueError, match="spans"):
+            Region(0.05, 0.07, -0.01, 0.01, span_m=bad)
 
 
 def test_feasible_poses_on_flat_ground_stay_put_for_two_more_seconds(shale_stones):

@@ -201,6 +201,13 @@ class Region:
     def __post_init__(self):
         if self.edge not in (None, "min", "max"):
             raise ValueError(f"unknown region edge '{self.edge}' (choose from min, max)")
+        if self.span_m is not None and (
+            not self.span_m or any(not 0.0 <= lo <= hi for lo, hi in self.span_m)
+        ):
+            raise ValueError(
+                f"a region's spans are intervals (lo, hi), 0 <= lo <= hi, m; got {self.span_m} "
+                "(None: any length)"
+            )
 
     def grid(self, step_m: float) -> np.ndarray:
         """(n, 2) positions on a grid of pitch ``step_m`` (along x, the region's own if it has
