@@ -2,6 +2,7 @@
 search, and the experiment's files: towers.csv, resume after an interruption, the same rows from
 one process or two, Table 1 and Fig. 5."""
 
+import json
 from dataclasses import replace
 
 import numpy as np
@@ -170,6 +171,15 @@ def test_an_interrupted_run_resumes_without_losing_or_repeating_towers(shale_sto
     # the folder belongs to one experiment
     with pytest.raises(DrystackError, match="other settings"):
         check_run_folder(tmp_path, replace(exp, seed=4))
+    # a record made before a setting was added ran with its default: the same settings
+    run = tmp_path / "run.json"
+    recorded = json.loads(run.read_text())
+    del recorded["planner"]["feasible"]["release_heights"]
+    run.write_text(json.dumps(recorded))
+    check_run_folder(tmp_path, exp)
+    hulls = replace(exp.config.feasible, release_heights="hulls")
+    with pytest.raises(DrystackError, match="planner differ"):
+        check_run_folder(tmp_path, replace(exp, config=replace(exp.config, feasible=hulls)))
 
 
 @pytest.mark.slow

@@ -438,6 +438,19 @@ def _comparable(settings: dict) -> dict:
     return json.loads(json.dumps(settings))  # tuples -> lists, as read back from the file
 
 
+def _later_defaults(recorded: dict, defaults: dict) -> dict:
+    """``recorded`` settings with the fields added since they were recorded filled in at their
+    defaults (nested), since a setting is added with the default that does what was done before
+    (e.g. ``feasible.release_heights``, ``rays``)."""
+    out = dict(recorded)
+    for key, value in defaults.items():
+        if key not in out:
+            out[key] = value
+        elif isinstance(out[key], dict) and isinstance(value, dict):
+            out[key] = _later_defaults(out[key], value)
+    return out
+
+
 def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.csv") -> None:
     """Record the settings in ``out/run.json``, or check that they match the ones there
     (``results``: the file of the run's rows, named in the error)."""
@@ -451,6 +464,8 @@ def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.c
         except json.JSONDecodeError as e:
             raise DrystackError(f"{path}: not valid JSON ({e})") from None
         old.pop("drystack", None)
+        if isinstance(old.get("planner"), dict):
+            old["planner"] = _later_defaults(old["planner"], _comparable(TowerConfig().to_json()))
         if old != settings:
             diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             raise DrystackError(
