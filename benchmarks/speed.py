@@ -382,6 +382,10 @@ def wall_config(setting: str, budget: int | None = None) -> PlannerConfig:
     return config
 
 
+LONG_WALL = Wall(length_m=1.0, courses=6)
+"""The long wall (issue 7's 1 m, 6 courses)."""
+
+
 def default_stones(wall: Wall, kind: str = "shale") -> int:
     """How many stones the benchmark plans ``wall`` from unless told: 24 for the default wall,
     80 of shale or 120 of another kind for the long one."""
@@ -575,7 +579,7 @@ def long_wall_section(
 ):
     """The long wall (1 m, 6 courses) of ``n_stones`` stones of ``kind``, planned with each of
     ``settings`` (none: :data:`LONG_WALL_SETTINGS`)."""
-    wall = Wall(length_m=1.0, courses=6)
+    wall = LONG_WALL
     runs = [
         plan_one(setting, seed, wall, n_stones, budget, runs_dir, kind)
         for setting in dict.fromkeys(settings or LONG_WALL_SETTINGS)
@@ -711,7 +715,7 @@ def main() -> None:
         tables.append(table)
     if args.long_wall or args.only_long_wall:
         kind = args.long_wall_kind
-        n_stones = args.long_wall_stones or (80 if kind == "shale" else 120)
+        n_stones = args.long_wall_stones or default_stones(LONG_WALL, kind)
         # --only-long-wall plans it with --setting's settings where any are named
         settings = tuple(args.setting or ()) if args.only_long_wall else ()
         table, payload["long_wall"] = long_wall_section(

@@ -147,7 +147,7 @@ def test_wall_with_beds_asked_lays_the_middle_course_on_them(tmp_path):
     assert middle and min(middle) >= 6e-4
 
 
-def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
+def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch, capsys):
     import drystack.planner as planner
     from drystack.planner import PlannerConfig
 
@@ -184,15 +184,13 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
         "frozen",
         "--bond-spans",
         "20",
-        "--bond-corners",
-        "15",
         "--commit-baseline",
         "--friction-anchor",
     ]
-    for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean):
+    for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean, ["--bond-corners", "15"]):
         with pytest.raises(Stop):
             main([*args, *extra])
-    default, fast, reseated, leaner = seen
+    default, fast, reseated, leaner, _ = seen
     assert not default.reseat and reseated.reseat
     assert default.feasible.release_heights == "rays" and default.feasible.hold_steps == 120
     assert leaner.feasible.release_heights == "hulls" and leaner.feasible.hold_steps == 0
@@ -202,8 +200,12 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch):
     assert (leaner.feasible.flat_yaw_deg, leaner.feasible.flat_yaw_spread_deg) == (90.0, 15.0)
     assert default.header_courses == () and leaner.header_courses == (0,)  # 1 the first
     assert default.feasible.dynamics == "full" and leaner.feasible.dynamics == "frozen"
-    assert walls[0].bond_spans_m is None and walls[-1].bond_spans_m == pytest.approx(0.02)
-    assert walls[0].bond_corners_m is None and walls[-1].bond_corners_m == pytest.approx(0.015)
+    assert walls[0].bond_spans_m is None and walls[3].bond_spans_m == pytest.approx(0.02)
+    assert walls[0].bond_corners_m is None and walls[4].bond_corners_m == pytest.approx(0.015)
+    # both at once: a one-line error, not a traceback
+    assert main([*args, "--bond-spans", "20", "--bond-corners", "15"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "bond_corners_m" in err[0]
     assert not default.commit_baseline and leaner.commit_baseline
     assert not default.physics.friction_anchor and leaner.physics.friction_anchor
     assert default.physics == PlannerConfig().physics

@@ -889,6 +889,8 @@ def test_bonded_corners_break_joint_at_the_corners_only():
         Wall(bond_corners_m=0.0)
     with pytest.raises(ValueError, match="tight"):
         Wall(bond_corners_m=0.02, joint_m=None)
+    with pytest.raises(ValueError, match="bond_spans_m already"):
+        Wall(bond_corners_m=0.02, bond_spans_m=0.02)
 
 
 class _FirstCourseOnly(Policy):

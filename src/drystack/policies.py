@@ -380,7 +380,9 @@ class LookaheadTowerFilter(TowerFilter):
     and tries another stone first when the best of them offers the next stones none. Tall block
     towers stop because nothing dropped on them stays (README, "What ends block towers"): this
     ranks the filter's poses by that. Survivors not looked at, or that did not stand, are never
-    chosen; ties at random."""
+    chosen; ties at random. After a failed commit the filter runs again on the poses left, as
+    the other filters do; where none of its new survivors was looked at, the stone is given
+    up (the next one is tried)."""
 
     name = "broad-lookahead"
 

@@ -111,8 +111,8 @@ class Wall:
     course a corner stone is released only turned so that its inner end lies at least this far
     along the wall from every joint of the course below (:meth:`bonded`), and it is drawn from
     the stones long or short enough for that (:func:`~drystack.planner.span_misfit`); the
-    middle stones are laid tight from it as before, so the course's joints move with it.
-    ``bond_spans_m``, where set, rules instead. Off by default: with 20 mm seeds 1 and 3 built
+    middle stones are laid tight from it as before, so the course's joints move with it (not
+    with ``bond_spans_m``, which bonds the corners already). Off by default: with 20 mm seeds 1 and 3 built
     5 / 4 / 4 / 2 and 5 / 4 / 1 / 4 (failing verify), 1 of 7 and 1 of 6 joints broken by 2 cm
     (``results/wall-bondcorners0.02.md``): the courses shift, but their joints land within
     millimetres of the mark, the first course's joints being gaps up to 2 cm wide.
@@ -150,6 +150,10 @@ class Wall:
             raise ValueError("bond_spans_m must be a positive length (None: off)")
         if self.bond_corners_m is not None and not self.bond_corners_m > 0:
             raise ValueError("bond_corners_m must be a positive length (None: off)")
+        if self.bond_spans_m is not None and self.bond_corners_m is not None:
+            raise ValueError(
+                "bond_spans_m already breaks joint at the corners: set bond_corners_m or it"
+            )
         for key in ("bond_spans_m", "bond_corners_m"):
             if getattr(self, key) is not None and self.joint_m is None:
                 raise ValueError(
@@ -240,14 +244,14 @@ class Wall:
             mid, half = 0.5 * (lo + hi), max(0.0, 0.5 * (hi - lo) - self.middle_margin_m)
             span = None
             if self.joint_m is not None and self.fit_spans:  # it closes the course: as long
-                fill = hi - lo - 2 * self.joint_m
+                fill = max(0.0, hi - lo - 2 * self.joint_m)
                 span = ((max(0.0, fill - self.closing_slack_m), fill),)  # as the gap, or nearly
             return Region(mid - half, mid + half, -h, h, span_m=span)
         if self.joint_m is not None:
             near, far = self.joint_m, self.joint_m + self.joint_band_m
             span = None
             if self.fit_spans:  # short enough to leave a gap worth filling
-                span = ((0.0, hi - lo - far - self.joint_m - self.min_gap_m),)
+                span = ((0.0, max(0.0, hi - lo - far - self.joint_m - self.min_gap_m)),)
             if side == "left":
                 return Region(lo + near, lo + far, -h, h, "min", self.joint_step_m, span)
             if side == "right":

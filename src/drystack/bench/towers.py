@@ -71,6 +71,7 @@ LABELS = {
     "broad-lean": "broad-first, lean filter (beyond the paper)",
     "broad-robust": "broad-first filter, firmest in a shake (beyond the paper)",
     "broad-area": "broad-first filter, broadest support (beyond the paper)",
+    "broad-lookahead": "broad-first filter, most poses for the next stones (beyond the paper)",
     "lookahead": "look-ahead (beyond the paper)",
 }
 
@@ -314,6 +315,9 @@ def table1_markdown(rows: list[dict], note: str = "") -> str:
             ("broad-area", "weighted"),
             ("broad-area", "random"),
             ("broad-area", "broad-filter"),
+            ("broad-lookahead", "weighted"),
+            ("broad-lookahead", "random"),
+            ("broad-lookahead", "broad-filter"),
             ("lookahead", "weighted"),
             ("lookahead", "random"),
             ("lookahead", "proposed"),
@@ -465,7 +469,8 @@ def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.c
             raise DrystackError(f"{path}: not valid JSON ({e})") from None
         old.pop("drystack", None)
         if isinstance(old.get("planner"), dict):
-            old["planner"] = _later_defaults(old["planner"], _comparable(TowerConfig().to_json()))
+            defaults = _comparable(type(experiment.config)().to_json())
+            old["planner"] = _later_defaults(old["planner"], defaults)
         if old != settings:
             diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
             raise DrystackError(
