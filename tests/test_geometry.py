@@ -3,9 +3,11 @@ from scipy.spatial.transform import Rotation
 
 from drystack.geometry import (
     Pose,
+    exact_matmul,
     reduce_hull,
     rotation_angle,
     support_polygon,
+    symmetric_eigh3,
     translation_distance,
 )
 
@@ -69,3 +71,25 @@ def test_reduce_hull_stays_within_tolerance():
     h = ConvexHull(kept)
     outside = (pts @ h.equations[:, :3].T + h.equations[:, 3]).max(axis=1)
     assert outside.max() <= 0.0005 + 1e-12
+
+
+def test_exact_matmul_is_the_matrix_product():
+    rng = np.random.default_rng(4)
+    a, b = rng.normal(size=(50, 3)), rng.normal(size=(3, 7))
+    assert np.allclose(exact_matmul(a, b), a @ b, rtol=0, atol=1e-14)
+    assert exact_matmul(a, b).shape == (50, 7)
+    u = rng.normal(size=2)
+    outline = rng.normal(size=(9, 2))
+    assert np.allclose(exact_matmul(outline, u[:, None])[:, 0], outline @ u, rtol=0, atol=1e-14)
+
+
+def test_symmetric_eigh3_agrees_with_lapack():
+    rng = np.random.default_rng(5)
+    matrices = [m + m.T for m in rng.normal(size=(100, 3, 3))]
+    matrices += [np.diag([3.0, 1.0, 2.0]), np.diag([2.0, 2.0, 1.0]), np.eye(3), np.zeros((3, 3))]
+    for m in matrices:
+        values, vectors = symmetric_eigh3(m)
+        assert np.all(np.diff(values) >= 0)
+        assert np.allclose(values, np.linalg.eigvalsh(m), rtol=0, atol=1e-12)
+        assert np.allclose(vectors.T @ vectors, np.eye(3), rtol=0, atol=1e-13)
+        assert np.allclose(vectors @ np.diag(values) @ vectors.T, m, rtol=0, atol=1e-12)

@@ -1,6 +1,12 @@
 import hashlib
+import os
+import platform
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
+import pytest
 
 from drystack.stonegen import KINDS, PAPER_EXTENTS_M, PAPER_MASS_KG, generate_mesh, write_stone_set
 from drystack.stones import load_stone_set, stone_from_mesh
@@ -53,3 +59,36 @@ def test_every_kind_gives_closed_stones_of_stone_size():
             m = generate_mesh(kind, 0, i)
             assert m.is_watertight
             assert 0.02 < max(m.extents) < 0.15
+
+
+_HASHES = """
+import warnings
+warnings.simplefilter("ignore")
+from drystack.stonegen import generate_mesh
+from drystack.stones import stone_from_mesh
+for kind in ("shale", "block", "cobble"):
+    print(stone_from_mesh(generate_mesh(kind, 2, 0), kind).content_hash)
+"""
+
+
+@pytest.mark.skipif(platform.machine() != "x86_64", reason="OpenBLAS kernel names are x86's")
+def test_stones_are_the_same_bits_under_another_blas_kernel():
+    # The resumable benchmarks refuse a run folder whose stones hash differently; a stone's bits
+    # must not depend on the processor's BLAS kernel.
+    def hashes(env):
+        done = subprocess.run(
+            [sys.executable, "-c", _HASHES],
+            env={**os.environ, **env},
+            capture_output=True,
+            text=True,
+            check=True,
+        )
+        return done.stdout.split()
+
+    kernels = ["Prescott"]  # SSE3 only, no FMA: runs on any x86-64
+    if " avx512f " in Path("/proc/cpuinfo").read_text():
+        kernels.append("SkylakeX")  # AVX-512: another eigen-solver rounding in LAPACK
+    here = hashes({})
+    assert len(here) == 3
+    for kernel in kernels:
+        assert hashes({"OPENBLAS_CORETYPE": kernel}) == here, kernel

@@ -24,7 +24,13 @@ import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 from scipy.spatial.transform import Rotation
 
-from drystack.geometry import Pose, random_rotations, rotation_angle, translation_distance
+from drystack.geometry import (
+    Pose,
+    exact_matmul,
+    random_rotations,
+    rotation_angle,
+    translation_distance,
+)
 from drystack.physics import Contact, World
 from drystack.stones import Stone
 
@@ -649,10 +655,10 @@ class HullTops:
             pose = world.pose(body)
             turn = pose.rotation.as_matrix()
             for normals, offsets, points in _part_planes(world.stone_of(body)):
-                n = normals @ turn.T
-                v = points @ turn.T + pose.p
+                n = exact_matmul(normals, turn.T)
+                v = exact_matmul(points, turn.T) + pose.p
                 # n . x + d <= 0 inside; grown by the margin along every face normal
-                d = offsets - n @ pose.p - margin_m
+                d = offsets - exact_matmul(n, pose.p[:, None])[:, 0] - margin_m
                 lo, hi = v[:, :2].min(axis=0) - margin_m, v[:, :2].max(axis=0) + margin_m
                 self.parts.append((n, d, lo, hi))
 
@@ -664,7 +670,7 @@ class HullTops:
             if len(over) == 0:
                 continue
             # a vertical line (x, y, z) is inside a face's half-space where n_z z <= rhs
-            rhs = -(d + xy[over] @ n[:, :2].T)
+            rhs = -(d + exact_matmul(xy[over], n[:, :2].T))
             up, down = n[:, 2] > 1e-9, n[:, 2] < -1e-9
             top = (rhs[:, up] / n[up, 2]).min(axis=1)
             inside = np.ones(len(over), dtype=bool)

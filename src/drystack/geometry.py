@@ -25,6 +25,55 @@ def _canonical_quat(q: np.ndarray) -> np.ndarray:
     return -q if q[3] < 0 else q
 
 
+def exact_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """``a @ b`` for a small inner dimension (3 or so), the same bits on every CPU.
+
+    NumPy hands ``@`` to OpenBLAS, whose kernel (and so whether it fuses multiply and add, and
+    in which order it sums) depends on the processor: the same stone then differs in its last
+    bits from one machine to the next, and so does its content hash, which the resumable
+    benchmarks check. Here each term is one multiply and one add, in the order of ``k``.
+    """
+    a = np.asarray(a, dtype=float)
+    b = np.asarray(b, dtype=float)
+    out = a[..., 0:1] * b[0]
+    for k in range(1, a.shape[-1]):
+        out = out + a[..., k : k + 1] * b[k]
+    return out
+
+
+def symmetric_eigh3(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """(eigenvalues ascending, eigenvectors as columns) of a symmetric 3x3 matrix, the same bits
+    on every CPU (cyclic Jacobi rotations in plain floats: only +, -, *, / and sqrt, which IEEE
+    rounds exactly; LAPACK's ``eigh`` differs in the last bits with the BLAS kernel)."""
+    a = [[float(matrix[i][j]) for j in range(3)] for i in range(3)]
+    v = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
+    for _ in range(64):
+        off = a[0][1] ** 2 + a[0][2] ** 2 + a[1][2] ** 2
+        if off == 0.0 or off <= 1e-36 * (a[0][0] ** 2 + a[1][1] ** 2 + a[2][2] ** 2):
+            break
+        for p, q in ((0, 1), (0, 2), (1, 2)):
+            if a[p][q] == 0.0:
+                continue
+            theta = (a[q][q] - a[p][p]) / (2.0 * a[p][q])
+            t = 1.0 / (abs(theta) + math.sqrt(theta * theta + 1.0))
+            t = t if theta >= 0 else -t
+            c = 1.0 / math.sqrt(t * t + 1.0)
+            s = t * c
+            for k in range(3):  # a <- a J (columns p, q)
+                akp, akq = a[k][p], a[k][q]
+                a[k][p], a[k][q] = c * akp - s * akq, s * akp + c * akq
+            for k in range(3):  # a <- J^T a (rows p, q)
+                apk, aqk = a[p][k], a[q][k]
+                a[p][k], a[q][k] = c * apk - s * aqk, s * apk + c * aqk
+            for k in range(3):
+                vkp, vkq = v[k][p], v[k][q]
+                v[k][p], v[k][q] = c * vkp - s * vkq, s * vkp + c * vkq
+    order = sorted(range(3), key=lambda i: a[i][i])
+    values = np.array([a[i][i] for i in order])
+    vectors = np.array([[v[k][i] for i in order] for k in range(3)])
+    return values, vectors
+
+
 @dataclass(frozen=True)
 class Pose:
     """A rigid pose: ``position`` (3,) in m and orientation ``quat_xyzw`` (4,), unit, w >= 0."""
@@ -214,10 +263,10 @@ def reduce_hull(points: np.ndarray, tolerance_m: float = 0.0005, batch: int = 8)
     pts = pts[hull.vertices]
     dirs = _icosphere_directions(2)
     keep = np.zeros(len(pts), dtype=bool)
-    keep[np.argmax(pts @ dirs.T, axis=0)] = True
+    keep[np.argmax(exact_matmul(pts, dirs.T), axis=0)] = True
     while True:
         sub = ConvexHull(pts[keep])
-        outside = (pts @ sub.equations[:, :3].T + sub.equations[:, 3]).max(axis=1)
+        outside = (exact_matmul(pts, sub.equations[:, :3].T) + sub.equations[:, 3]).max(axis=1)
         outside[keep] = -np.inf
         worst = np.argsort(outside)[::-1][:batch]
         worst = worst[outside[worst] > tolerance_m]

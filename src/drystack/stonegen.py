@@ -22,6 +22,7 @@ from scipy.spatial import ConvexHull, HalfspaceIntersection
 from drystack import __version__
 from drystack.errors import DrystackError
 from drystack.fileio import atomic_write_json, atomic_write_text
+from drystack.geometry import exact_matmul
 from drystack.stones import MANIFEST_FORMAT, MANIFEST_NAME, SHALE_DENSITY_KG_M3, obj_text
 
 # The paper's stone statistics (Section 4.1): mean and standard deviation.
@@ -61,7 +62,7 @@ def _bevel_cuts(
     rng, vertices: np.ndarray, normals: np.ndarray, depth_m: tuple[float, float]
 ) -> np.ndarray:
     """Half-spaces that shave ``depth_m`` off the polytope's support in each direction."""
-    support = (vertices @ normals.T).max(axis=0)
+    support = exact_matmul(vertices, normals.T).max(axis=0)
     depth = rng.uniform(*depth_m, size=len(normals))
     return _plane_rows(normals, support - depth)
 
@@ -81,7 +82,7 @@ def _roughen(mesh: trimesh.Trimesh, rng: np.random.Generator, r: Roughness) -> t
     k = k_dir * (2 * np.pi / wavelength)[:, None]
     phase = rng.uniform(0, 2 * np.pi, r.waves)
     amp = wavelength / wavelength.sum()  # longer waves carry more of the relief
-    field = (np.sin(m.vertices @ k.T + phase) * amp).sum(axis=1)
+    field = (np.sin(exact_matmul(m.vertices, k.T) + phase) * amp).sum(axis=1)
     field *= r.rms_m / (field.std() + 1e-12)
     out = trimesh.Trimesh(m.vertices + m.vertex_normals * field[:, None], m.faces, process=True)
     trimesh.repair.fix_normals(out)
@@ -104,13 +105,13 @@ def shale(rng: np.random.Generator, roughness: Roughness | None = Roughness()) -
     # Two non-parallel bedding faces, a wedge angle of |N(0, 9 deg)| (at most 20 deg) apart.
     u = rng.normal(size=2)
     u /= np.linalg.norm(u)
-    proj = outline @ u
+    proj = exact_matmul(outline, u[:, None])[:, 0]
     wedge = min(abs(rng.normal(0.0, np.radians(9.0))), np.radians(20.0))
     t_min = max(thick - np.tan(wedge) * (proj.max() - proj.min()), 0.4 * thick)
     g = u * (thick - t_min) / (proj.max() - proj.min())
     tilt = rng.normal(scale=0.06, size=2)  # the bottom face's own gentle tilt
     z_bottom0 = -0.5 * thick
-    z_top0 = z_bottom0 + thick - (outline @ g).max()
+    z_top0 = z_bottom0 + thick - exact_matmul(outline, g[:, None]).max()
     # bottom: z >= z_b0 + tilt . p   <=>  tilt . p - z + z_b0 <= 0
     bottom = np.array([[tilt[0], tilt[1], -1.0, z_bottom0]])
     top_grad = tilt + g
@@ -147,7 +148,7 @@ def cobble(
     v = sphere.vertices.copy()
     k = rng.normal(size=(6, 3)) * 1.5
     phase = rng.uniform(0, 2 * np.pi, 6)
-    lump = 1.0 + 0.04 * np.sin(v @ k.T + phase).sum(axis=1) / np.sqrt(6)
+    lump = 1.0 + 0.04 * np.sin(exact_matmul(v, k.T) + phase).sum(axis=1) / np.sqrt(6)
     v = v * lump[:, None] * (0.5 * np.array([a, b, c]))
     return _roughen(trimesh.Trimesh(v, sphere.faces, process=True).convex_hull, rng, roughness)
 

@@ -21,7 +21,7 @@ from scipy.spatial import cKDTree
 from drystack.decompose import DecompositionConfig, convex_parts
 from drystack.errors import DrystackError, DrystackWarning
 from drystack.fileio import sha256_bytes
-from drystack.geometry import reduce_hull
+from drystack.geometry import exact_matmul, reduce_hull, symmetric_eigh3
 
 MESH_SUFFIXES = (".obj", ".stl", ".ply")
 MANIFEST_NAME = "stones.json"
@@ -222,10 +222,10 @@ def _principal_frame(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, np.
     right-handed), the centre of mass, and the moments, for unit density."""
     centre = np.asarray(mesh.center_mass, dtype=float)
     inertia = np.asarray(mesh.moment_inertia, dtype=float)  # about the CoM, density 1
-    moments, axes = np.linalg.eigh(inertia)
+    moments, axes = symmetric_eigh3(inertia)
     # Make each axis point where most of the mass's third moment is, so the frame does not
     # depend on the eigen-solver's sign choice.
-    local = (np.asarray(mesh.vertices) - centre) @ axes
+    local = exact_matmul(np.asarray(mesh.vertices) - centre, axes)
     for k in range(3):
         if np.sum(local[:, k] ** 3) < 0:
             axes[:, k] = -axes[:, k]
@@ -291,7 +291,7 @@ def stone_from_mesh(
     if density <= 0:
         raise DrystackError(f"{where}: density must be positive, got {density}")
     axes, centre, moments_unit = _principal_frame(mesh)
-    vertices = (np.asarray(mesh.vertices) - centre) @ axes
+    vertices = exact_matmul(np.asarray(mesh.vertices) - centre, axes)
     faces = np.asarray(mesh.faces, dtype=np.int64)
     mass = float(mass_kg) if mass_kg is not None else density * volume
     if mass <= 0:

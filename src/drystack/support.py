@@ -26,7 +26,7 @@ import numpy as np
 import trimesh
 from scipy.spatial import cKDTree
 
-from drystack.geometry import Polygon, Pose, support_polygon
+from drystack.geometry import Polygon, Pose, exact_matmul, support_polygon
 from drystack.stones import Stone
 
 SUPPORT_METHODS = ("contacts", "geometric")
@@ -210,7 +210,7 @@ def support_patch(
     """
     local = stone_samples(stone, config.face_samples, config.surface)
     m = pose.matrix()
-    pts = local @ m[:3, :3].T + m[:3, 3]
+    pts = exact_matmul(local, m[:3, :3].T) + m[:3, 3]
     inside = np.zeros(len(pts), dtype=bool)
     bodies: set[int] = set()
     gap = config.gap_m
@@ -225,7 +225,7 @@ def support_patch(
         if np.linalg.norm(pose.p - other_pose.p) > stone_radius + md.radius_m + gap:
             continue
         om = other_pose.matrix()
-        q = (pts - om[:3, 3]) @ om[:3, :3]  # into the other stone's frame
+        q = exact_matmul(pts - om[:3, 3], om[:3, :3])  # into the other stone's frame
         near = np.flatnonzero(np.all((q >= md.bounds[0] - gap) & (q <= md.bounds[1] + gap), axis=1))
         if len(near) == 0:
             continue
