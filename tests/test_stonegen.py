@@ -67,17 +67,19 @@ warnings.simplefilter("ignore")
 from drystack.stonegen import generate_mesh
 from drystack.stones import stone_from_mesh
 for kind in ("shale", "block", "cobble"):
-    print(stone_from_mesh(generate_mesh(kind, 2, 0), kind).content_hash)
+    for i in range(12):
+        print(stone_from_mesh(generate_mesh(kind, 2, i), kind).content_hash)
 """
 
 
-@pytest.mark.skipif(platform.machine() != "x86_64", reason="OpenBLAS kernel names are x86's")
-def test_stones_are_the_same_bits_under_another_blas_kernel():
+@pytest.mark.skipif(platform.machine() != "x86_64", reason="the kernels named are x86's")
+def test_stones_are_the_same_bits_under_another_blas_kernel_or_simd_level():
     # The resumable benchmarks refuse a run folder whose stones hash differently; a stone's bits
-    # must not depend on the processor's BLAS kernel.
+    # must depend neither on OpenBLAS's kernel nor on the SIMD level NumPy dispatches to (both
+    # chosen by the processor). -W error: NumPy only warns about a feature name it ignores.
     def hashes(env):
         done = subprocess.run(
-            [sys.executable, "-c", _HASHES],
+            [sys.executable, "-W", "error::ImportWarning", "-c", _HASHES],
             env={**os.environ, **env},
             capture_output=True,
             text=True,
@@ -85,10 +87,16 @@ def test_stones_are_the_same_bits_under_another_blas_kernel():
         )
         return done.stdout.split()
 
-    kernels = ["Prescott"]  # SSE3 only, no FMA: runs on any x86-64
-    if " avx512f " in Path("/proc/cpuinfo").read_text():
-        kernels.append("SkylakeX")  # AVX-512: another eigen-solver rounding in LAPACK
+    variants = [
+        {"OPENBLAS_CORETYPE": "Prescott"},  # SSE3 only, no FMA: runs on any x86-64
+        {"NPY_DISABLE_CPU_FEATURES": "X86_V3 X86_V4 AVX512_ICL AVX512_SPR"},  # NumPy at SSE4.2
+    ]
+    flags = Path("/proc/cpuinfo").read_text()
+    if " avx2 " in flags and " fma " in flags:
+        variants.append({"OPENBLAS_CORETYPE": "Haswell"})
+    if " avx512f " in flags:
+        variants.append({"OPENBLAS_CORETYPE": "SkylakeX"})  # AVX-512: LAPACK rounds otherwise
     here = hashes({})
-    assert len(here) == 3
-    for kernel in kernels:
-        assert hashes({"OPENBLAS_CORETYPE": kernel}) == here, kernel
+    assert len(here) == 36
+    for env in variants:
+        assert hashes(env) == here, env

@@ -21,7 +21,7 @@ Quat = tuple[float, float, float, float]
 def _canonical_quat(q: np.ndarray) -> np.ndarray:
     """Unit quaternion with w >= 0 (q and -q are the same rotation)."""
     q = np.asarray(q, dtype=float)
-    q = q / np.linalg.norm(q)
+    q = q / math.sqrt(q[0] * q[0] + q[1] * q[1] + q[2] * q[2] + q[3] * q[3])  # not BLAS's dot
     return -q if q[3] < 0 else q
 
 
@@ -35,6 +35,8 @@ def exact_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     """
     a = np.asarray(a, dtype=float)
     b = np.asarray(b, dtype=float)
+    if b.ndim != 2 or a.shape[-1] != b.shape[0]:
+        raise ValueError(f"exact_matmul: shapes {a.shape} and {b.shape} do not multiply")
     out = a[..., 0:1] * b[0]
     for k in range(1, a.shape[-1]):
         out = out + a[..., k : k + 1] * b[k]
@@ -48,8 +50,9 @@ def symmetric_eigh3(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     a = [[float(matrix[i][j]) for j in range(3)] for i in range(3)]
     v = [[1.0 if i == j else 0.0 for j in range(3)] for i in range(3)]
     for _ in range(64):
-        off = a[0][1] ** 2 + a[0][2] ** 2 + a[1][2] ** 2
-        if off == 0.0 or off <= 1e-36 * (a[0][0] ** 2 + a[1][1] ** 2 + a[2][2] ** 2):
+        off = a[0][1] * a[0][1] + a[0][2] * a[0][2] + a[1][2] * a[1][2]
+        diag = a[0][0] * a[0][0] + a[1][1] * a[1][1] + a[2][2] * a[2][2]
+        if off == 0.0 or off <= 1e-36 * diag:
             break
         for p, q in ((0, 1), (0, 2), (1, 2)):
             if a[p][q] == 0.0:
@@ -68,6 +71,7 @@ def symmetric_eigh3(matrix: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
             for k in range(3):
                 vkp, vkq = v[k][p], v[k][q]
                 v[k][p], v[k][q] = c * vkp - s * vkq, s * vkp + c * vkq
+            a[p][q] = a[q][p] = 0.0  # what the rotation was for; rounding would leave a trace
     order = sorted(range(3), key=lambda i: a[i][i])
     values = np.array([a[i][i] for i in order])
     vectors = np.array([[v[k][i] for i in order] for k in range(3)])
@@ -268,7 +272,7 @@ def reduce_hull(points: np.ndarray, tolerance_m: float = 0.0005, batch: int = 8)
         sub = ConvexHull(pts[keep])
         outside = (exact_matmul(pts, sub.equations[:, :3].T) + sub.equations[:, 3]).max(axis=1)
         outside[keep] = -np.inf
-        worst = np.argsort(outside)[::-1][:batch]
+        worst = np.argsort(outside, kind="stable")[::-1][:batch]
         worst = worst[outside[worst] > tolerance_m]
         if len(worst) == 0:
             return pts[keep][sub.vertices]

@@ -11,6 +11,7 @@ the same seed gives the same files, byte for byte.
 
 from __future__ import annotations
 
+import math
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
@@ -67,6 +68,27 @@ def _bevel_cuts(
     return _plane_rows(normals, support - depth)
 
 
+def _unit_rows(x: np.ndarray) -> np.ndarray:
+    """Each row scaled to unit length, in elementwise operations only (``np.linalg.norm`` of a
+    vector is a BLAS dot, whose rounding varies with the processor)."""
+    x = np.asarray(x, dtype=float)
+    squares = x[:, 0] * x[:, 0]
+    for k in range(1, x.shape[1]):
+        squares = squares + x[:, k] * x[:, k]
+    return x / np.sqrt(squares)[:, None]
+
+
+def _vertex_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Unit vertex normals, the sum of the adjacent faces' area-weighted normals (trimesh's
+    weighs by corner angles through NumPy's arccos, whose rounding varies with the processor)."""
+    tri = np.asarray(vertices, dtype=float)[np.asarray(faces)]
+    face = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])  # twice the area, outward
+    out = np.zeros((len(vertices), 3))
+    for corner in range(3):
+        np.add.at(out, faces[:, corner], face)
+    return _unit_rows(out)
+
+
 def _roughen(mesh: trimesh.Trimesh, rng: np.random.Generator, r: Roughness) -> trimesh.Trimesh:
     """Subdivide to ``r.resolution_m`` and displace vertices along their normals by a smooth
     random field (a sum of plane waves) scaled to ``r.rms_m``."""
@@ -74,17 +96,17 @@ def _roughen(mesh: trimesh.Trimesh, rng: np.random.Generator, r: Roughness) -> t
         mesh.vertices, mesh.faces, max_edge=r.resolution_m, max_iter=12
     )
     m = trimesh.Trimesh(v, f, process=True)
-    k_dir = rng.normal(size=(r.waves, 3))
-    k_dir /= np.linalg.norm(k_dir, axis=1, keepdims=True)
-    wavelength = np.exp(
-        rng.uniform(np.log(r.wavelength_min_m), np.log(r.wavelength_max_m), r.waves)
-    )
+    k_dir = _unit_rows(rng.normal(size=(r.waves, 3)))
+    # math's exp and log: NumPy's own vary with the processor's SIMD (AVX-512 or not)
+    logs = rng.uniform(math.log(r.wavelength_min_m), math.log(r.wavelength_max_m), r.waves)
+    wavelength = np.array([math.exp(x) for x in logs])
     k = k_dir * (2 * np.pi / wavelength)[:, None]
     phase = rng.uniform(0, 2 * np.pi, r.waves)
     amp = wavelength / wavelength.sum()  # longer waves carry more of the relief
     field = (np.sin(exact_matmul(m.vertices, k.T) + phase) * amp).sum(axis=1)
     field *= r.rms_m / (field.std() + 1e-12)
-    out = trimesh.Trimesh(m.vertices + m.vertex_normals * field[:, None], m.faces, process=True)
+    normals = _vertex_normals(m.vertices, m.faces)
+    out = trimesh.Trimesh(m.vertices + normals * field[:, None], m.faces, process=True)
     trimesh.repair.fix_normals(out)
     return out
 
@@ -104,7 +126,7 @@ def shale(rng: np.random.Generator, roughness: Roughness | None = Roughness()) -
     side = np.hstack([eq[:, :2], np.zeros((len(eq), 1)), eq[:, 2:]])
     # Two non-parallel bedding faces, a wedge angle of |N(0, 9 deg)| (at most 20 deg) apart.
     u = rng.normal(size=2)
-    u /= np.linalg.norm(u)
+    u = _unit_rows(u[None, :])[0]
     proj = exact_matmul(outline, u[:, None])[:, 0]
     wedge = min(abs(rng.normal(0.0, np.radians(9.0))), np.radians(20.0))
     t_min = max(thick - np.tan(wedge) * (proj.max() - proj.min()), 0.4 * thick)
@@ -120,7 +142,7 @@ def shale(rng: np.random.Generator, roughness: Roughness | None = Roughness()) -
     interior = np.array([0.0, 0.0, z_bottom0 + 0.25 * t_min])
     slab = _polytope(rows, interior)
     # Bevels along the bedding edges and a few fracture cuts.
-    ne = eq[:, :2] / np.linalg.norm(eq[:, :2], axis=1, keepdims=True)
+    ne = _unit_rows(eq[:, :2])
     keep = rng.random(len(ne)) < 0.75
     normals = []
     for up in (1.0, -1.0):
@@ -130,7 +152,7 @@ def shale(rng: np.random.Generator, roughness: Roughness | None = Roughness()) -
     fract = rng.normal(size=(int(rng.integers(2, 5)), 3))
     normals.append(fract)
     normals = np.vstack(normals)
-    normals /= np.linalg.norm(normals, axis=1, keepdims=True)
+    normals = _unit_rows(normals)
     cuts = _bevel_cuts(rng, slab.vertices, normals, (0.002, 0.010))
     interior = slab.vertices.mean(axis=0)
     slab = _polytope(np.vstack([rows, cuts]), interior)
@@ -169,7 +191,7 @@ def block(
     chosen = corners[rng.random(8) < 0.6] + rng.normal(scale=0.25, size=(1, 3))
     if len(chosen) == 0:
         chosen = corners[:1]
-    normals = chosen / np.linalg.norm(chosen, axis=1, keepdims=True)
+    normals = _unit_rows(chosen)
     verts = np.asarray(_polytope(box_rows, np.zeros(3)).vertices)
     cuts = _bevel_cuts(rng, verts, normals, (0.002, 0.008))
     return _roughen(_polytope(np.vstack([box_rows, cuts]), np.zeros(3)), rng, roughness)

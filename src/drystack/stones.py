@@ -227,7 +227,7 @@ def _principal_frame(mesh: trimesh.Trimesh) -> tuple[np.ndarray, np.ndarray, np.
     # depend on the eigen-solver's sign choice.
     local = exact_matmul(np.asarray(mesh.vertices) - centre, axes)
     for k in range(3):
-        if np.sum(local[:, k] ** 3) < 0:
+        if np.sum(local[:, k] * local[:, k] * local[:, k]) < 0:  # not ** (SIMD pow)
             axes[:, k] = -axes[:, k]
     if np.linalg.det(axes) < 0:
         axes[:, 2] = -axes[:, 2]
