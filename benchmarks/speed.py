@@ -54,6 +54,7 @@ from common import (
 )
 
 from drystack.argtypes import non_negative_int, positive_int
+from drystack.bench.towers import stone_set_hash
 from drystack.cli import candidate_pool
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
@@ -428,7 +429,13 @@ def plan_one(
     config = wall_config(setting, budget)
     folder = run_folder(setting, seed, wall, budget, runs_dir, kind, n_stones)
     done = folder / "result.json"
-    if done.exists():
+    stones = [
+        stone_from_mesh(generate_mesh(kind, seed, i), f"{kind}-{i:03d}") for i in range(n_stones)
+    ]
+    stone_hash = stone_set_hash(stones)
+    if done.exists() and json.loads(done.read_text()).get("stone_set_sha256") == stone_hash:
+        # (a wall kept without the stones' hash, or of stones the code has changed since, is
+        # planned again)
         result = json.loads(done.read_text())
         if "verify_max_m" not in result and (folder / "plan.json").exists():
             # kept before walls were verified at their own engine settings (and the largest
@@ -436,9 +443,6 @@ def plan_one(
             result |= verified(load_plan(folder / "plan.json"))
             atomic_write_json(done, result)
         return result
-    stones = [
-        stone_from_mesh(generate_mesh(kind, seed, i), f"{kind}-{i:03d}") for i in range(n_stones)
-    ]
     workers = split_setting(setting)[2]
     with candidate_pool(workers) as pool:
         # timed from the workers' launch: their start-up (imports, first world) counts, as it
@@ -459,6 +463,7 @@ def plan_one(
         "candidates": plan.metrics["candidates"],
         "planning_seconds": seconds,
         "seconds_per_stone": seconds / max(1, len(plan.steps)),
+        "stone_set_sha256": stone_hash,
     } | verified(plan)
     atomic_write_json(done, result)
     return result

@@ -75,6 +75,7 @@ import numpy as np
 from common import RESULTS, broken, joint_offsets, print_table, settings_digest, write_result
 
 from drystack.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
+from drystack.bench.towers import stone_set_hash
 from drystack.feasible import DYNAMICS
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan, stage_stones
@@ -215,6 +216,9 @@ def run_one(
     config: PlannerConfig,
     wall: Wall,
 ) -> dict:
+    stones = [
+        stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
+    ]
     digest = settings_digest(
         {
             "planner": config.to_json(),
@@ -222,6 +226,8 @@ def run_one(
             "stones": n_stones,
             "shake": [shake_mm, shake_hz],
             "staged": True,
+            # stones changed by the code (their last bits) are other walls: planned again
+            "stone_set_sha256": stone_set_hash(stones),
         }
     )
     folder = RESULTS / "wall-runs" / f"{name}-{digest}" / f"seed-{seed}"
@@ -232,9 +238,6 @@ def run_one(
             # walls planned before the column: measured from their plan files
             result["joint_offsets_m"] = joint_offsets(load_plan(folder / "plan.json"), wall)
         return result
-    stones = [
-        stone_from_mesh(generate_mesh("shale", seed, i), f"shale-{i:03d}") for i in range(n_stones)
-    ]
     # planned with the stones as the plan file has them, as `drystack wall` does: seed 3 is the demo
     stones = stage_stones(stones, folder)
     plan = plan_wall(stones, wall, config=config, seed=seed)
