@@ -26,7 +26,7 @@ from drystack.bench.towers import (
 from drystack.errors import DrystackError
 from drystack.feasible import FeasibleConfig, FeasiblePose
 from drystack.geometry import Pose
-from drystack.policies import tower_policy
+from drystack.policies import CostWeights, tower_policy
 from drystack.targets import PlacedStone, Tower
 from drystack.towers import TowerConfig, plan_tower, verified_height
 
@@ -361,3 +361,30 @@ def test_drystack_verify_rebuilds_and_shakes_at_the_recorded_rate(
         ["verify", str(path), "--seconds", "1", "--shake-mm", "1", "--shake-seconds", "1"]
     ) in (0, 1)
     assert rates == [pytest.approx(1 / 480)] * 2
+
+
+def test_a_run_without_weights_takes_them_until_a_weighted_tower_ran(tmp_path, shale_stones):
+    exp = tiny(shale_stones)
+    weighted = replace(exp, weights=CostWeights(1.0, 1.0, 1.0, 1.0))
+    row = {k: 0 for k in CSV_FIELDS} | {"method": "random", "stop_reason": "max_stones"}
+    check_run_folder(tmp_path, exp)
+    write_rows(tmp_path / "towers.csv", [row])
+    check_run_folder(tmp_path, weighted)  # weighted added later: the weights recorded
+    recorded = json.loads((tmp_path / "run.json").read_text())
+    assert recorded["weighted_cost_weights"] == weighted.weights.to_json()
+    check_run_folder(tmp_path, weighted)
+    # other weights, once recorded, are refused; so are weights for a run that has weighted rows
+    with pytest.raises(DrystackError, match="weighted_cost_weights differ"):
+        check_run_folder(tmp_path, replace(exp, weights=CostWeights(2.0, 1.0, 1.0, 1.0)))
+    other = tmp_path / "other"
+    other.mkdir()
+    check_run_folder(other, exp)
+    write_rows(other / "towers.csv", [row | {"method": "weighted"}])
+    with pytest.raises(DrystackError, match="weighted_cost_weights differ"):
+        check_run_folder(other, weighted)
+    # nor does another change ride along with the weights
+    fresh = tmp_path / "fresh"
+    fresh.mkdir()
+    check_run_folder(fresh, exp)
+    with pytest.raises(DrystackError, match="seed, weighted_cost_weights differ"):
+        check_run_folder(fresh, replace(weighted, seed=4))

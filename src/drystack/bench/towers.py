@@ -471,8 +471,14 @@ def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.c
         if isinstance(old.get("planner"), dict):
             defaults = _comparable(type(experiment.config)().to_json())
             old["planner"] = _later_defaults(old["planner"], defaults)
-        if old != settings:
-            diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
+        diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
+        if diff == ["weighted_cost_weights"] and old[diff[0]] is None and results == "towers.csv":
+            # a tower run recorded without weights takes them while none of its rows is the
+            # weighted cost's: that method added to the run later
+            if not any(r["method"] == "weighted" for r in read_rows(out / results)):
+                atomic_write_json(path, {**settings, "drystack": __version__})
+                return
+        if diff:
             raise DrystackError(
                 f"{out} holds the results of a run with other settings ({', '.join(diff)} differ); "
                 f"use another --out folder, or delete {results} and run.json there"
