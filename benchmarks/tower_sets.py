@@ -4,7 +4,8 @@ and the best method's ratio to each baseline with the Welch 95 % CI of the diffe
 all folders of one stone kind pooled. It plans nothing: it reads what the runs wrote.
 Writes results/tower-sets.json and results/tower-sets.md.
 
-    python benchmarks/tower_sets.py [--best broad-filter] [--baselines random,weighted] DIR...
+    python benchmarks/tower_sets.py [--best broad-filter] [--baselines random,weighted]
+        [--name tower-sets] DIR...
 
 The pooled line treats the towers of all sets as one sample: its CI leaves out how much the
 stone set itself matters (compare the sets' own lines for that).
@@ -17,6 +18,7 @@ from __future__ import annotations
 
 import argparse
 import json
+import re
 import sys
 from pathlib import Path
 
@@ -70,6 +72,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("dirs", nargs="+", type=Path, help="run folders of drystack bench towers")
     ap.add_argument("--best", default="broad-filter")
     ap.add_argument("--baselines", default="random,weighted")
+    ap.add_argument(
+        "--name",
+        default="tower-sets",
+        help="write results/NAME.{json,md} (default tower-sets)",
+    )
     args = ap.parse_args(argv)
     baselines = [b for b in args.baselines.split(",") if b]
 
@@ -133,7 +140,9 @@ def main(argv: list[str] | None = None) -> int:
             for x in lines
         ],
     )
-    write_result("tower-sets", {"folders": [str(d) for d in args.dirs], "rows": lines}, table)
+    if not re.fullmatch(r"[\w.-]+", args.name):
+        ap.error(f"--name must be a plain file name, got {args.name!r}")
+    write_result(args.name, {"folders": [str(d) for d in args.dirs], "rows": lines}, table)
     return 0
 
 

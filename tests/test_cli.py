@@ -125,7 +125,7 @@ def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, 
         "--orientations",
         "2",
         "--max-trials",
-        "2",
+        "4",
     ]
     assert main([*args, "--out", str(out)]) == 2
     assert "--scale 0.001" in capsys.readouterr().err

@@ -915,7 +915,7 @@ def test_a_bonded_corner_is_drawn_from_the_stones_that_can_break_joint(shale_sto
 
     by_id = {s.id: s for s in shale_stones}
     config = replace(CONFIG, max_trials=len(shale_stones))
-    for bond in (None, 0.03, 0.035):
+    for bond in (None, 0.028, 0.035):
         wall = replace(WALL, courses=2, bond_corners_m=bond)
         plan = plan_wall(shale_stones, wall, _FirstCourseOnly(), config, seed=4)
         below = [
@@ -926,14 +926,14 @@ def test_a_bonded_corner_is_drawn_from_the_stones_that_can_break_joint(shale_sto
             p for p in plan.metrics["placements"] if p["course"] == 1 and p["role"] == "corner"
         )
         spans = (
-            replace(wall, bond_corners_m=bond or 0.03)
+            replace(wall, bond_corners_m=bond or 0.028)
             .bonded(wall.corner_region("left"), below, "corner")
             .span_m
         )
         left_over = {s.id for s in shale_stones} - {st.stone for st in plan.steps}
         fits = {i for i in left_over if span_misfit(by_id[i], spans) == 0.0}
         tried = {t["stone"] for t in left["trials"]}
-        if bond == 0.03:  # some of the stones left can break joint by 3 cm, not all
+        if bond == 0.028:  # some of the stones left can break joint by 2.8 cm, not all
             assert fits and fits != left_over and tried == fits
         elif bond == 0.035:  # none can: every stone left is tried
             assert not fits and tried == left_over
