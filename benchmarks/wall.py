@@ -132,23 +132,12 @@ def settings(
     wall, name = _override(
         wall, name, "min_gap_m", None if min_gap_cm is None else min_gap_cm / 100, "-mingap{:g}"
     )
-    wall, name = _override(
-        wall, name, "bond_m", None if bond_mm is None else bond_mm / 1000, "-bond{:g}"
-    )
-    wall, name = _override(
-        wall,
-        name,
-        "bond_spans_m",
-        None if bond_spans_mm is None else bond_spans_mm / 1000,
-        "-bondspans{:g}",
-    )
-    wall, name = _override(
-        wall,
-        name,
-        "bond_corners_m",
-        None if bond_corners_mm is None else bond_corners_mm / 1000,
-        "-bondcorners{:g}",
-    )
+    for field, mm, suffix in (
+        ("bond_m", bond_mm, "-bond{:g}"),
+        ("bond_spans_m", bond_spans_mm, "-bondspans{:g}"),
+        ("bond_corners_m", bond_corners_mm, "-bondcorners{:g}"),
+    ):
+        wall, name = _override(wall, name, field, None if mm is None else mm / 1000, suffix)
     if fit_spans is not None and fit_spans != wall.fit_spans:
         wall = replace(wall, fit_spans=fit_spans)
         name += "-spans" if fit_spans else "-anyspan"

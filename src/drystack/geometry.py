@@ -39,7 +39,7 @@ def exact_matmul(a: np.ndarray, b: np.ndarray) -> np.ndarray:
         raise ValueError(f"exact_matmul: shapes {a.shape} and {b.shape} do not multiply")
     out = a[..., 0:1] * b[0]
     for k in range(1, a.shape[-1]):
-        out = out + a[..., k : k + 1] * b[k]
+        out += a[..., k : k + 1] * b[k]
     return out
 
 
