@@ -433,10 +433,10 @@ def plan_one(
         stone_from_mesh(generate_mesh(kind, seed, i), f"{kind}-{i:03d}") for i in range(n_stones)
     ]
     stone_hash = stone_set_hash(stones)
-    if done.exists() and json.loads(done.read_text()).get("stone_set_sha256") == stone_hash:
-        # (a wall kept without the stones' hash, or of stones the code has changed since, is
-        # planned again)
-        result = json.loads(done.read_text())
+    result = json.loads(done.read_text()) if done.exists() else {}
+    # (a wall kept without the stones' hash, or of stones the code has changed since, is planned
+    # again)
+    if result.get("stone_set_sha256") == stone_hash:
         if "verify_max_m" not in result and (folder / "plan.json").exists():
             # kept before walls were verified at their own engine settings (and the largest
             # displacement kept): verified again

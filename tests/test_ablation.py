@@ -1,5 +1,6 @@
 """Issue 8: the tower filter's variants, the ablation experiment and the look-ahead policy."""
 
+from contextlib import contextmanager
 from dataclasses import replace
 
 import numpy as np
@@ -85,6 +86,17 @@ def test_the_lookahead_filter_looks_ahead_at_the_filters_survivors_only():
     stones = [box("a"), box("b")]
     config = replace(CONFIG, lookahead=replace(CONFIG.lookahead, candidates=50))
     policy = LookaheadTowerFilter()
+    with first_stone_candidates(stones, policy, config) as (planner, _, cands):
+        kept = set(policy.survivors(cands)[0].tolist())
+        assert 0 < len(kept) < len(cands)
+        scored = planner._look_ahead(stones[0], cands, 0)
+    assert {i for i, c in enumerate(scored) if c.future is not None} == kept
+
+
+@contextmanager
+def first_stone_candidates(stones, policy, config):
+    """(planner, world, candidates): a tower planner on bare ground in an open world, and the
+    candidates of its first stone's feasible poses."""
     planner = TowerPlanner(stones, Tower(footprint_m=0.0), policy, config, seed=1)
     with World(config.physics) as world:
         planner.world, planner.placed, planner.remaining = world, [], list(stones)
@@ -92,11 +104,11 @@ def test_the_lookahead_filter_looks_ahead_at_the_filters_survivors_only():
             world.body(s)
         region = planner.tower.region(None)
         run = feasible_poses(world, stones[0], region, config.feasible, np.random.default_rng(0))
-        cands = [c for c in (planner._candidate(stones[0], fp, None) for fp in run.poses) if c]
-        kept = set(policy.survivors(cands)[0].tolist())
-        assert 0 < len(kept) < len(cands)
-        scored = planner._look_ahead(stones[0], cands, 0)
-    assert {i for i, c in enumerate(scored) if c.future is not None} == kept
+        yield (
+            planner,
+            world,
+            [c for c in (planner._candidate(stones[0], fp, None) for fp in run.poses) if c],
+        )
 
 
 def box(sid, size=(0.08, 0.06, 0.02)):
@@ -118,14 +130,7 @@ CONFIG = TowerConfig(
 @pytest.mark.parametrize("base, expect_future", [(box, True), (pyramid, False)])
 def test_a_box_offers_the_next_stone_poses_and_a_pyramid_none(base, expect_future):
     stones = [base("a"), box("b")]
-    planner = TowerPlanner(stones, Tower(footprint_m=0.0), LookaheadPolicy(), CONFIG, seed=1)
-    with World(CONFIG.physics) as world:
-        planner.world, planner.placed, planner.remaining = world, [], list(stones)
-        for s in stones:
-            world.body(s)
-        region = planner.tower.region(None)
-        run = feasible_poses(world, stones[0], region, CONFIG.feasible, np.random.default_rng(0))
-        cands = [c for c in (planner._candidate(stones[0], fp, None) for fp in run.poses) if c]
+    with first_stone_candidates(stones, LookaheadPolicy(), CONFIG) as (planner, world, cands):
         assert cands
         before = world.snapshot()
         scored = planner._look_ahead(stones[0], cands, 0)
