@@ -128,8 +128,7 @@ def main() -> None:
         ],
         rows,
     )
-    command = "`.venv/bin/python benchmarks/engine_rate.py " + " ".join(sys.argv[1:]) + "`"
-    write_result("engine-rate", {"runs": runs}, table + f"\n\nCommand: {command}")
+    write_result("engine-rate", {"runs": runs}, table)
 
 
 if __name__ == "__main__":

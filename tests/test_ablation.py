@@ -16,6 +16,7 @@ from drystack.bench.ablation import (
 )
 from drystack.cli import main
 from drystack.feasible import FeasibleConfig, feasible_poses
+from drystack.geometry import Pose
 from drystack.physics import World
 from drystack.policies import LookaheadPolicy, PlacementContext, TowerFilter, tower_policy
 from drystack.stones import stone_from_mesh
@@ -91,6 +92,46 @@ def test_the_lookahead_filter_looks_ahead_at_the_filters_survivors_only():
         assert 0 < len(kept) < len(cands)
         scored = planner._look_ahead(stones[0], cands, 0)
     assert {i for i, c in enumerate(scored) if c.future is not None} == kept
+
+
+def test_the_verified_lookahead_falls_back_on_the_survivors_looked_at():
+    from drystack.policies import LookaheadTowerFilter, VerifiedLookaheadTowerFilter
+
+    # the poses left after a failed commit: filtered again, the distance filter (mean 0.02)
+    # keeps only 1, which was never looked at; 0 was (a survivor of the first filtering)
+    cs = [tcand(0.003, 0.03, future=3), tcand(0.003, 0.01, future=None)]
+    assert LookaheadTowerFilter().choose(cs, TOWER, RNG).index is None
+    d = VerifiedLookaheadTowerFilter().choose(cs, TOWER, RNG)
+    assert d.index == 0 and d.sizes["looked_ahead"] == 1
+    assert VerifiedLookaheadTowerFilter().choose(cs[1:], TOWER, RNG).index is None
+    assert isinstance(tower_policy("broad-lookahead-verified"), VerifiedLookaheadTowerFilter)
+
+
+def test_the_verified_lookahead_never_scores_a_pose_that_does_not_verify():
+    from drystack.policies import LookaheadTowerFilter, VerifiedLookaheadTowerFilter
+
+    stones = [box("a"), box("b")]
+    config = replace(CONFIG, verify_commit_s=1.0)
+    with first_stone_candidates(stones, VerifiedLookaheadTowerFilter(), config) as (
+        planner,
+        _,
+        cands,
+    ):
+        # the same pose 5 cm up falls when rebuilt from the plan
+        pose = cands[0].pose.pose
+        up = Pose((*pose.position[:2], pose.position[2] + 0.05), pose.quat_xyzw)
+        floating = replace(cands[0], pose=replace(cands[0].pose, pose=up))
+        assert planner._verifies(stones[0], cands[0], 0)
+        assert not planner._verifies(stones[0], floating, 0)
+        assert planner._future(None, stones[0], floating, [], config.feasible, 0, 0) == -1
+        planner.rng = np.random.default_rng(7)
+        verified = planner._look_ahead(stones[0], cands, 0)
+        planner.policy, planner.rng = LookaheadTowerFilter(), np.random.default_rng(7)
+        plain = planner._look_ahead(stones[0], cands, 0)
+    # on bare ground every survivor verifies: the same scores as without the check
+    futures = [c.future for c in verified]
+    assert any(f is not None and f >= 0 for f in futures)
+    assert futures == [c.future for c in plain]
 
 
 @contextmanager

@@ -385,9 +385,15 @@ class LookaheadTowerFilter(TowerFilter):
     up (the next one is tried)."""
 
     name = "broad-lookahead"
+    verified = False
+    """Whether the planner verifies each survivor it looks at as rebuilt, and a failed commit
+    falls back on the survivors already looked at (:class:`VerifiedLookaheadTowerFilter`)."""
 
     def choose(self, candidates, context, rng):
         idx, sizes = self.survivors(candidates)
+        if self.verified:
+            # the survivors of the trial's first filtering, less those whose commit failed
+            idx = [i for i, c in enumerate(candidates) if c.future is not None]
         scored = [int(i) for i in idx if candidates[i].future is not None]
         sizes["looked_ahead"] = len(scored)
         scored = [i for i in scored if candidates[i].future >= 0]
@@ -397,6 +403,19 @@ class LookaheadTowerFilter(TowerFilter):
         best = max(candidates[i].future for i in scored)
         top = [i for i in scored if candidates[i].future == best]
         return Decision(top[int(rng.integers(len(top)))] if len(top) > 1 else top[0], sizes)
+
+
+class VerifiedLookaheadTowerFilter(LookaheadTowerFilter):
+    """Beyond the paper: :class:`LookaheadTowerFilter` with its two leaks closed. A survivor
+    is looked at only if the plan with it added verifies as rebuilt (as the commit check and
+    the tower's height measure it; else it scores -1 and is never chosen), so the chosen pose
+    is one the commit keeps; and where a commit fails all the same, the next choice is among
+    the survivors already looked at instead of a new filtering of the poses left (whose new
+    survivors were never looked at, so that the stone was given up). On block seed 2, 16 of
+    42 ``broad-lookahead`` towers ended ``unverified``."""
+
+    name = "broad-lookahead-verified"
+    verified = True
 
 
 def _distance(f: Features) -> float:
@@ -517,6 +536,7 @@ EXTRA_TOWER_METHODS = (
     "broad-robust",
     "broad-area",
     "broad-lookahead",
+    "broad-lookahead-verified",
     "lookahead",
 )
 """Tower methods beyond the paper, not in the paper's ``all``: ``broad-filter``, the paper's
@@ -524,7 +544,8 @@ tower filter with the planner's broadest stones first and every placement verifi
 (:data:`drystack.towers.METHOD_PLANNER`); ``broad-lean``, the same planner with the filter
 :data:`LEAN_FILTERS`; ``broad-robust``, the same with :class:`RobustTowerFilter`;
 ``broad-area``, the same with :class:`AreaTowerFilter`; ``broad-lookahead``, the same with
-:class:`LookaheadTowerFilter`; and ``lookahead`` (:class:`LookaheadPolicy`)."""
+:class:`LookaheadTowerFilter`; ``broad-lookahead-verified``, the same with
+:class:`VerifiedLookaheadTowerFilter`; and ``lookahead`` (:class:`LookaheadPolicy`)."""
 
 
 def tower_policy(
@@ -544,6 +565,8 @@ def tower_policy(
         return AreaTowerFilter()
     if method == "broad-lookahead":
         return LookaheadTowerFilter()
+    if method == "broad-lookahead-verified":
+        return VerifiedLookaheadTowerFilter()
     if method in ("broad-filter", "broad-lean"):
         policy = TowerFilter(LEAN_FILTERS if method == "broad-lean" else TOWER_FILTERS)
         policy.name = method

@@ -159,6 +159,7 @@ METHOD_PLANNER: dict[str, dict] = {
     "broad-robust": {"stone_order": "broad-first", "verify_commit_s": 5.0},
     "broad-area": {"stone_order": "broad-first", "verify_commit_s": 5.0},
     "broad-lookahead": {"stone_order": "broad-first", "verify_commit_s": 5.0},
+    "broad-lookahead-verified": {"stone_order": "broad-first", "verify_commit_s": 5.0},
 }
 """Planner settings that are part of a tower method (beyond the paper): ``broad-filter`` tries
 the broadest stones first and keeps a stone only if the plan so far verifies (5 s, as the tower
@@ -469,6 +470,8 @@ class TowerPlanner:
         """Poses the ``probes`` find on the stone placed at ``cand`` in ``copy``; -1 when the
         tower does not stand with it there."""
         config = self.config
+        if getattr(self.policy, "verified", False) and not self._verifies(stone, cand, level):
+            return -1
         place(copy, stone, cand.pose, config.feasible)
         body = copy.body(stone)
         poses = {b: copy.pose(b) for b in [*(p.body for p in self.placed), body]}
@@ -484,6 +487,20 @@ class TowerPlanner:
             )
             found += sum(self.tower.admits(fp, top, copy.ground) for fp in run.poses)
         return found
+
+    def _verifies(self, stone: Stone, cand: Candidate, level: int) -> bool:
+        """Whether the plan so far with ``stone`` at ``cand`` stands, rebuilt from its poses
+        alone, as the commit check's verify (``verify_commit_s``) judges it; True when off."""
+        config = self.config
+        if config.verify_commit_s <= 0:
+            return True
+        from drystack.verify import verify
+
+        step = Step(stone=stone.id, pose=cand.pose.pose, course=level, role="tower")
+        plan = Plan(self.tower.to_json(), {s.id: s for s in self.stones}, [*self.steps, step], 0)
+        return verify(
+            plan, config.verify_commit_s, config.verify_tolerance_m, config.physics
+        ).passed
 
     # -- Algorithm 3 --------------------------------------------------------------------------
 

@@ -72,6 +72,7 @@ LABELS = {
     "broad-robust": "broad-first filter, firmest in a shake (beyond the paper)",
     "broad-area": "broad-first filter, broadest support (beyond the paper)",
     "broad-lookahead": "broad-first filter, most poses for the next stones (beyond the paper)",
+    "broad-lookahead-verified": "broad-first filter, most poses for the next stones, verified",
     "lookahead": "look-ahead (beyond the paper)",
 }
 
@@ -318,6 +319,9 @@ def table1_markdown(rows: list[dict], note: str = "") -> str:
             ("broad-lookahead", "weighted"),
             ("broad-lookahead", "random"),
             ("broad-lookahead", "broad-filter"),
+            ("broad-lookahead-verified", "weighted"),
+            ("broad-lookahead-verified", "random"),
+            ("broad-lookahead-verified", "broad-lookahead"),
             ("lookahead", "weighted"),
             ("lookahead", "random"),
             ("lookahead", "proposed"),
