@@ -114,7 +114,7 @@ def test_the_verified_lookahead_never_scores_a_pose_that_does_not_verify():
     config = replace(CONFIG, verify_commit_s=1.0)
     with first_stone_candidates(stones, VerifiedLookaheadTowerFilter(), config) as (
         planner,
-        _,
+        world,
         cands,
     ):
         # the same pose 5 cm up falls when rebuilt from the plan
@@ -123,7 +123,16 @@ def test_the_verified_lookahead_never_scores_a_pose_that_does_not_verify():
         floating = replace(cands[0], pose=replace(cands[0].pose, pose=up))
         assert planner._verifies(stones[0], cands[0], 0)
         assert not planner._verifies(stones[0], floating, 0)
-        assert planner._future(None, stones[0], floating, [], config.feasible, 0, 0) == -1
+
+        def future(verifies):
+            planner._verifies = lambda *_: verifies
+            by_id = {s.id: s for s in stones}
+            with World.from_snapshot(world.snapshot(), by_id, config.physics) as copy:
+                return planner._future(copy, stones[0], cands[0], [], config.feasible, 0, 0)
+
+        # a pose that stands in the copy but would not verify scores -1; no probes: 0 poses
+        assert (future(False), future(True)) == (-1, 0)
+        del planner._verifies
         planner.rng = np.random.default_rng(7)
         verified = planner._look_ahead(stones[0], cands, 0)
         planner.policy, planner.rng = LookaheadTowerFilter(), np.random.default_rng(7)

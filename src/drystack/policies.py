@@ -382,7 +382,7 @@ class LookaheadTowerFilter(TowerFilter):
     ranks the filter's poses by that. Survivors not looked at, or that did not stand, are never
     chosen; ties at random. After a failed commit the filter runs again on the poses left, as
     the other filters do; where none of its new survivors was looked at, the stone is given
-    up (the next one is tried)."""
+    up (the next one is tried): :class:`VerifiedLookaheadTowerFilter` closes that leak."""
 
     name = "broad-lookahead"
     verified = False
@@ -407,12 +407,14 @@ class LookaheadTowerFilter(TowerFilter):
 
 class VerifiedLookaheadTowerFilter(LookaheadTowerFilter):
     """Beyond the paper: :class:`LookaheadTowerFilter` with its two leaks closed. A survivor
-    is looked at only if the plan with it added verifies as rebuilt (as the commit check and
-    the tower's height measure it; else it scores -1 and is never chosen), so the chosen pose
-    is one the commit keeps; and where a commit fails all the same, the next choice is among
-    the survivors already looked at instead of a new filtering of the poses left (whose new
-    survivors were never looked at, so that the stone was given up). On block seed 2, 16 of
-    42 ``broad-lookahead`` towers ended ``unverified``."""
+    that stands in the copy of the world is probed only if the plan with it added also
+    verifies as rebuilt (as the commit's verify and the tower's height measure it; else it
+    scores -1 and is never chosen), so the commit's verify keeps the pose chosen; and where a
+    commit fails all the same (its check in the world itself), the next choice is among the
+    survivors already looked at instead of a new filtering of the poses left (whose new
+    survivors were never looked at, so that the stone was given up). On block seed 2, 25 of 60
+    ``broad-lookahead`` towers ended ``unverified``. A survivor that does not verify is not
+    recorded as an unverified commit: such a stone's trial reads as no pose."""
 
     name = "broad-lookahead-verified"
     verified = True

@@ -470,13 +470,14 @@ class TowerPlanner:
         """Poses the ``probes`` find on the stone placed at ``cand`` in ``copy``; -1 when the
         tower does not stand with it there."""
         config = self.config
-        if getattr(self.policy, "verified", False) and not self._verifies(stone, cand, level):
-            return -1
         place(copy, stone, cand.pose, config.feasible)
         body = copy.body(stone)
         poses = {b: copy.pose(b) for b in [*(p.body for p in self.placed), body]}
         copy.step(int(round(config.commit_seconds / config.physics.timestep_s)))
         if not copy.held_still(poses, config.commit_tolerance_m):
+            return -1
+        # the verify rebuilds the plan in a world of its own: checked second, as it costs more
+        if getattr(self.policy, "verified", False) and not self._verifies(stone, cand, level):
             return -1
         top = placed_stone(copy, body, level)
         region = self.tower.region(top.com[:2])
