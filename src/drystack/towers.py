@@ -492,12 +492,17 @@ class TowerPlanner:
     def _verifies(self, stone: Stone, cand: Candidate, level: int) -> bool:
         """Whether the plan so far with ``stone`` at ``cand`` stands, rebuilt from its poses
         alone, as the commit check's verify (``verify_commit_s``) judges it; True when off."""
-        config = self.config
-        if config.verify_commit_s <= 0:
+        if self.config.verify_commit_s <= 0:
             return True
+        step = Step(stone=stone.id, pose=cand.pose.pose, course=level, role="tower")
+        return self._plan_verifies(step)
+
+    def _plan_verifies(self, step: Step) -> bool:
+        """Whether the plan so far with ``step`` added stands ``verify_commit_s``, within
+        ``verify_tolerance_m``, rebuilt from its poses alone (:func:`~drystack.verify.verify`)."""
         from drystack.verify import verify
 
-        step = Step(stone=stone.id, pose=cand.pose.pose, course=level, role="tower")
+        config = self.config
         plan = Plan(self.tower.to_json(), {s.id: s for s in self.stones}, [*self.steps, step], 0)
         return verify(
             plan, config.verify_commit_s, config.verify_tolerance_m, config.physics
@@ -571,18 +576,11 @@ class TowerPlanner:
         bodies = [p.body for p in self.placed]
         if config.verify_commit_s <= 0:
             return None if commit(world, stone, chosen.pose, bodies, config) else "unstable"
-        from drystack.verify import verify
-
         before = world.save_state()
         try:
             if not commit(world, stone, chosen.pose, bodies, config):
                 return "unstable"
-            plan = Plan(
-                self.tower.to_json(), {s.id: s for s in self.stones}, [*self.steps, step], 0
-            )
-            if verify(
-                plan, config.verify_commit_s, config.verify_tolerance_m, config.physics
-            ).passed:
+            if self._plan_verifies(step):
                 return None
             world.restore_state(before)
             world.set_static(world.body(stone), True)
