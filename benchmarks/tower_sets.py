@@ -5,7 +5,11 @@ all folders of one stone kind pooled. It plans nothing: it reads what the runs w
 Writes results/tower-sets.json and results/tower-sets.md.
 
     python benchmarks/tower_sets.py [--best broad-filter] [--baselines random,weighted]
-        [--name tower-sets] DIR...
+        [--replace METHOD=DIR ...] [--name tower-sets] DIR...
+
+``--replace weighted=OTHER`` takes the weighted towers of the folder that holds OTHER's stones,
+seed and settings from OTHER instead (a baseline rerun with other weights, say), so that a
+method need not be rerun beside it; every other setting of the two runs must match.
 
 The pooled line treats the towers of all sets as one sample: its CI leaves out how much the
 stone set itself matters (compare the sets' own lines for that).
@@ -32,6 +36,31 @@ def stone_kind(run: dict) -> str:
     """The generated kind of a run's stones (their ids are ``KIND-NNN``), else ``scanned``."""
     kinds = {s.rsplit("-", 1)[0] for s in run.get("stones", []) if "-" in s}
     return kinds.pop() if len(kinds) == 1 else "scanned"
+
+
+def read_run(d: Path) -> tuple[dict, list[dict], str]:
+    """A run folder's settings, rows and stone-set label, or a one-line exit."""
+    csv, run_json = d / "towers.csv", d / "run.json"
+    if not csv.exists() or not run_json.exists():
+        sys.exit(f"error: {d} is not a run folder of drystack bench towers (no towers.csv)")
+    try:
+        run = json.loads(run_json.read_text())
+        rows = read_rows(csv)
+        label = f"{stone_kind(run)}, seed {run['seed']}"
+    except (json.JSONDecodeError, KeyError, DrystackError) as e:
+        sys.exit(f"error: {d}: {e}")
+    if run.get("ablation"):
+        sys.exit(f"error: {d} is an ablation's folder: its methods are variants")
+    return run, rows, label
+
+
+def same_towers(a: dict, b: dict) -> bool:
+    """Whether two runs build the same towers from the same stones: settings equal but for
+    the weighted cost's weights and the version."""
+    skip = {"weighted_cost_weights", "drystack"}
+    return {k: v for k, v in a.items() if k not in skip} == {
+        k: v for k, v in b.items() if k not in skip
+    }
 
 
 def compare(label: str, rows: list[dict], best: str, baselines: list[str]) -> list[dict]:
@@ -73,34 +102,52 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--best", default="broad-filter")
     ap.add_argument("--baselines", default="random,weighted")
     ap.add_argument(
+        "--replace",
+        action="append",
+        metavar="METHOD=DIR",
+        help="take METHOD's towers from DIR for the folder of the same stones and settings",
+    )
+    ap.add_argument(
         "--name",
         default="tower-sets",
         help="write results/NAME.{json,md} (default tower-sets)",
     )
     args = ap.parse_args(argv)
+    args.replace = args.replace or []
     baselines = [b for b in args.baselines.split(",") if b]
 
     pooled: dict[str, list[dict]] = {}
     seen: set = set()
     lines: list[dict] = []
+    replacements = []
+    for spec in args.replace:
+        method, _, folder = spec.partition("=")
+        if not method or not folder:
+            ap.error(f"--replace wants METHOD=DIR, got {spec!r}")
+        run, rows, _ = read_run(Path(folder))
+        mine = [r for r in rows if r["method"] == method]
+        if not mine:
+            sys.exit(f"error: {folder} holds no {method} towers")
+        replacements.append((method, run, mine, folder))
+    used: set = set()
     for d in args.dirs:
-        csv, run_json = d / "towers.csv", d / "run.json"
-        if not csv.exists() or not run_json.exists():
-            sys.exit(f"error: {d} is not a run folder of drystack bench towers (no towers.csv)")
-        try:
-            run = json.loads(run_json.read_text())
-            rows = read_rows(csv)
-            kind = stone_kind(run)
-            label = f"{kind}, seed {run['seed']}"
-        except (json.JSONDecodeError, KeyError, DrystackError) as e:
-            sys.exit(f"error: {d}: {e}")
-        if run.get("ablation"):
-            sys.exit(f"error: {d} is an ablation's folder: its methods are variants")
+        run, rows, label = read_run(d)
+        kind = stone_kind(run)
+        for method, other, mine, folder in replacements:
+            if same_towers(run, other):
+                rows = [r for r in rows if r["method"] != method] + mine
+                label += f" ({method} from {Path(folder).name})"
+                used.add(folder)
         if run.get("stone_set_sha256") in seen:
             sys.exit(f"error: {d} holds the same stone set as another folder given")
         seen.add(run.get("stone_set_sha256"))
         lines += compare(label, rows, args.best, baselines)
         pooled.setdefault(kind, []).append(rows)
+    for _method, _run, _rows, folder in replacements:
+        if folder not in used:
+            sys.exit(
+                f"error: {folder} matches none of the folders given (other stones or settings)"
+            )
     for kind, runs in pooled.items():
         if len(runs) > 1:  # every tower of every set, each set a new draw of stones
             # one sample of all their towers: the between-set spread is not in its CI
@@ -142,7 +189,11 @@ def main(argv: list[str] | None = None) -> int:
     )
     if not re.fullmatch(r"[\w.-]+", args.name):
         ap.error(f"--name must be a plain file name, got {args.name!r}")
-    write_result(args.name, {"folders": [str(d) for d in args.dirs], "rows": lines}, table)
+    write_result(
+        args.name,
+        {"folders": [str(d) for d in args.dirs], "replace": args.replace, "rows": lines},
+        table,
+    )
     return 0
 
 
