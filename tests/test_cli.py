@@ -70,7 +70,8 @@ def test_python_m_drystack_runs():
 
 def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, capsys):
     out = tmp_path / "wall"
-    args = ["wall", "--generate", "shale:6", "--seed", "2", "--length", "0.2", "--courses", "1"]
+    args = ["wall", "--variant", "greedy", "--generate", "shale:6", "--seed", "2"]
+    args += ["--length", "0.2", "--courses", "1"]
     checks = ["--tilt-test", "2", "--max-commits", "4", "--corner-offset", "0.01"]
     checks += ["--plan-drift", "4", "--bed-probes", "6", "--joint", "3"]
     checks += ["--min-bed", "4", "--centre-on-bed"]  # one course: neither changes the plan
@@ -116,6 +117,8 @@ def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, 
     out = tmp_path / "wall"
     args = [
         "wall",
+        "--variant",
+        "greedy",
         "--stones",
         str(scans),
         "--length",
@@ -137,8 +140,8 @@ def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, 
 
 def test_wall_with_beds_asked_lays_the_middle_course_on_them(tmp_path):
     out = tmp_path / "beds"
-    args = ["wall", "--generate", "shale:8", "--seed", "2", "--length", "0.2", "--courses", "3"]
-    args += ["--orientations", "2", "--max-trials", "2", "--min-bed", "6", "--out", str(out)]
+    args = ["wall", "--variant", "greedy", "--generate", "shale:8", "--seed", "2"]
+    args += ["--length", "0.2", "--courses", "3", "--orientations", "2", "--max-trials", "2", "--min-bed", "6", "--out", str(out)]
     assert main(args) == 0
     steps = json.loads((out / "plan.json").read_text())["steps"]
     middle = [s["features"]["bed_area_m2"] for s in steps if s["course"] == 1]
@@ -164,7 +167,8 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch, caps
         raise Stop
 
     monkeypatch.setattr(planner, "plan_wall", capture)
-    args = ["wall", "--generate", "shale:6", "--courses", "1", "--out", str(tmp_path / "w")]
+    args = ["wall", "--variant", "greedy", "--generate", "shale:6", "--courses", "1"]
+    args += ["--out", str(tmp_path / "w")]
     lean = [
         "--release-heights",
         "hulls",

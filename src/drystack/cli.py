@@ -273,8 +273,20 @@ def cmd_wall(args) -> int:
     from drystack.policies import WALL_POLICIES
     from drystack.support import SupportConfig
     from drystack.targets import Wall
+    from drystack.variants import WALL_VARIANTS, wall_variant
 
+    if args.list_variants:
+        for v in WALL_VARIANTS.values():
+            console.print(f"{v.name:8s} {v.line}", highlight=False, soft_wrap=True)
+        return 0
+    variant = wall_variant(args.variant)
+    if not args.out:
+        raise DrystackError("drystack wall needs --out DIR (the folder for the plan and pictures)")
     out = Path(args.out)
+    if out.exists() and not out.is_dir():
+        raise DrystackError(f"--out {out}: is a file, not a folder")
+    if variant.planner == "mason":
+        return _mason_wall(args, out)
     try:
         wall = Wall(
             length_m=args.length,
@@ -332,6 +344,15 @@ def cmd_wall(args) -> int:
         quoins=args.quoins,
         commit_baseline=args.commit_baseline,
     )
+    if variant.name == "paper":
+        paper = variant.settings()
+        config = replace(
+            config,
+            feasible=replace(
+                config.feasible, sampler=paper.feasible.sampler, dynamics=paper.feasible.dynamics
+            ),
+            support=paper.support,
+        )
     config = config.at_rate(args.physics_hz)  # the same settings at the default rate
     config = replace(config, physics=replace(config.physics, friction_anchor=args.friction_anchor))
     policy = WALL_POLICIES[args.policy]()
@@ -378,6 +399,82 @@ def cmd_wall(args) -> int:
     return 0
 
 
+def _mason_wall(args, out: Path) -> int:
+    """``drystack wall`` with the mason planner: plan, write, verify, and say how it came out;
+    exit 1 where the plan does not stand rebuilt from its file."""
+    from drystack.feasible import at_engine_rate
+    from drystack.plan import stage_stones
+    from drystack.targets import Wall
+    from drystack.verify import verify
+    from drystack.walls.mason import MasonConfig, plan_mason_wall
+    from drystack.walls.quality import quality, tilt_margin_deg
+
+    try:
+        wall = Wall(length_m=args.length, thickness_m=args.thickness, courses=args.courses)
+    except ValueError as e:
+        raise DrystackError(str(e)) from None
+    stones = load_stones(args)
+    out.mkdir(parents=True, exist_ok=True)
+    stones = stage_stones(stones, out)
+    config = (
+        at_engine_rate(MasonConfig(), args.physics_hz) if args.physics_hz != 240 else MasonConfig()
+    )
+    config = replace(config, physics=replace(config.physics, friction_anchor=args.friction_anchor))
+    with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
+        plan = plan_mason_wall(
+            stones, wall, config, seed=args.seed, progress=lambda d, t, w: update(d, t), pool=pool
+        )
+    report = verify(plan, config.verify_s, config.verify_tolerance_m, config.physics)
+    plan.metrics["quality"] = quality(plan, wall) | {
+        "tilt_margin_deg": tilt_margin_deg(plan, config.physics)
+    }
+    plan.metrics["verify"] = {
+        "passed": report.passed,
+        "max_displacement_m": report.max_displacement_m,
+    }
+    plan.metrics["height_m"] = plan.metrics["quality"]["height_m"]
+    paths = write_outputs(plan, out, "wall", args.gif)
+    m, q = plan.metrics, plan.metrics["quality"]
+    table = Table(
+        title=f"wall {wall.length_m:g} m x {wall.thickness_m:g} m, {wall.courses} courses, seed {args.seed}"
+    )
+    for col in ("course", "stones", "widest opening (mm)"):
+        table.add_column(col, justify="right")
+    from drystack.walls.quality import openings, placed_stones
+
+    placed = placed_stones(plan)
+    for c in range(wall.courses):
+        course = [p for p in placed if p.course == c]
+        table.add_row(str(c + 1), str(len(course)), f"{max(openings(wall, course)) * 1000:.0f}")
+    console.print(table)
+    console.print(
+        f"{m['stones_placed']} stones placed, {'complete' if q['complete'] else 'not complete'}, "
+        f"{q['joints_broken']} of {q['joints']} upper joints broken by 2 cm, filling "
+        f"{q['filling_ratio']:.2f}, height {q['height_m'] * 100:.1f} cm, tilt margin "
+        f"{q['tilt_margin_deg']:.1f} deg; "
+        f"{m['planning_seconds']:.0f} s planning ({m['seconds_per_stone']:.1f} s per stone)",
+        soft_wrap=True,
+    )
+    for note in m["shortfalls"]:
+        console.print(f"[yellow]short:[/yellow] {note}", highlight=False, soft_wrap=True)
+    for p in paths.values():
+        console.print(f"wrote {p}")
+    if not report.passed:
+        err_console.print(
+            f"[red]the plan does not stand:[/red] rebuilt from {paths['plan']}, a stone moves "
+            f"{report.max_displacement_m * 1000:.1f} mm in {config.verify_s:g} s "
+            f"(tolerance {config.verify_tolerance_m * 1000:g} mm)",
+            soft_wrap=True,
+        )
+        return 1
+    console.print(
+        f"verified: rebuilt from its file it moves at most {report.max_displacement_m * 1000:.1f} mm "
+        f"in {config.verify_s:g} s",
+        soft_wrap=True,
+    )
+    return 0
+
+
 def cmd_verify(args) -> int:
     from drystack.plan import load_plan
     from drystack.verify import planned_physics, shake, verify
@@ -401,9 +498,18 @@ def cmd_verify(args) -> int:
             physics=physics,
         )
     if args.json:
+        figures = None
+        if plan.target.get("type") == "wall":
+            from drystack.walls.quality import quality, tilt_margin_deg
+
+            figures = quality(plan) | {"tilt_margin_deg": tilt_margin_deg(plan, physics)}
         print(
             json.dumps(
-                {"verify": report.to_json(), "shake": shaken.to_json() if shaken else None},
+                {
+                    "verify": report.to_json(),
+                    "shake": shaken.to_json() if shaken else None,
+                    "quality": figures,
+                },
                 indent=2,
             )
         )
@@ -496,6 +602,7 @@ def build_parser() -> argparse.ArgumentParser:
     from drystack.policies import WALL_POLICIES
     from drystack.stones import STONE_ORDERS
     from drystack.targets import Wall
+    from drystack.variants import DEFAULT_WALL_VARIANT
 
     planner = PlannerConfig()  # the wall command's defaults are the planner's
     joint_mm = Wall().joint_m * 1000
@@ -875,7 +982,18 @@ def build_parser() -> argparse.ArgumentParser:
         "planner (the same plan, bit for bit)",
     )
     wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
-    wall.add_argument("--out", required=True, metavar="DIR")
+    wall.add_argument(
+        "--variant",
+        default=DEFAULT_WALL_VARIANT,
+        metavar="NAME",
+        help=f"how the wall is planned (default {DEFAULT_WALL_VARIANT}; --list-variants lists them); "
+        "the options above but --length, --thickness, --courses, --seed, --physics-hz and "
+        "--workers are the greedy planner's (variants greedy and paper)",
+    )
+    wall.add_argument(
+        "--list-variants", action="store_true", help="list the named wall variants and exit"
+    )
+    wall.add_argument("--out", metavar="DIR", help="folder for plan.json, wall.png, wall.glb")
     wall.set_defaults(func=cmd_wall)
 
     ver = sub.add_parser("verify", help="rebuild a plan in a fresh world and check that it stands")

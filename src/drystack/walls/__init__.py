@@ -1,0 +1,1 @@
+"""Walls: the course layout, the mason's planner and the wall-quality figures."""

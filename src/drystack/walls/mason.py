@@ -1,0 +1,669 @@
+"""The mason's wall planner: courses laid out before they are built, stones chosen among
+several, every commit checked as the finished wall will be.
+
+Algorithm 2's order stays (course by course, the two corner stones first, then the middle from
+one end until the course closes), and Algorithm 1 still decides where a stone comes to rest
+(released in PyBullet and kept only where it stays). What differs from the paper's greedy
+placement:
+
+- each course is first laid out along the wall (:mod:`drystack.walls.layout`): which stones,
+  turned which way, so that the course closes at the wall's end with no opening, its joints
+  fall over the middles of the stones below, and each stone's thickness fills its bed up to the
+  course's line; the thickest stones go low (each course's line from the thickest of the
+  stones left, in proportion to the courses left);
+- a placement releases the first stone of each of several of the best layouts, each just over
+  its bed and a joint's width from its neighbour, on the structure frozen; of the poses where a
+  stone stayed, it keeps the one whose top lies nearest the line, flattest, and from whose far
+  end the rest of the course lays out best;
+- a pose is committed only if the wall so far then stands with its stones dynamic, tilted
+  toward either face, and rebuilt from the plan alone (as ``drystack verify`` rebuilds it).
+
+The structure is static while candidates settle and each stone stays where the plan puts it,
+so the planning world always holds the plan's poses.
+"""
+
+from __future__ import annotations
+
+import time
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field, replace
+from typing import TYPE_CHECKING
+
+import numpy as np
+
+from drystack import __version__
+from drystack.errors import DrystackError
+from drystack.feasible import (
+    FeasibleConfig,
+    FeasiblePose,
+    HullTops,
+    evaluate_starts,
+    release_pose,
+)
+from drystack.physics import PhysicsConfig, World
+from drystack.plan import Plan, Step
+from drystack.stones import Stone
+from drystack.targets import PlacedStone, Wall
+from drystack.verify import verify
+from drystack.walls.layout import Bed, Lay, Layout, LayoutConfig, joint_miss, layout, lays
+from drystack.walls.quality import COMPLETE_STONES, openings
+
+if TYPE_CHECKING:
+    from drystack.parallel import CandidatePool
+
+Progress = Callable[[int, int, str], None]
+
+SETTLE = FeasibleConfig(
+    dynamics="local",
+    clearance_m=0.002,
+    accept_distance_m=0.025,
+    accept_angle_deg=30.0,
+    hold_steps=60,
+    early_exit_factor=2.0,
+)
+"""Algorithm 1's test for a stone released just over its bed: it must come to rest within
+25 mm and 30 deg of where it was released, the structure static."""
+
+
+@dataclass(frozen=True)
+class MasonConfig:
+    """The mason planner's settings (lengths in m, times in s, angles in deg)."""
+
+    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    layout: LayoutConfig = field(default_factory=LayoutConfig)
+    settle: FeasibleConfig = SETTLE
+    choices: int = 6
+    batch: int = 3
+    shifts_m: tuple[float, ...] = (0.0, 0.003)
+    sways_m: tuple[float, ...] = (0.0, -0.004, 0.004)
+    flat_weight_m: float = 0.05
+    slope_weight_m: float = 0.02
+    min_top_flat: float = 0.2
+    stand_s: float = 1.5
+    stand_tolerance_m: float = 0.003
+    tilt_deg: float = 1.5
+    tilt_s: float = 0.5
+    tilt_tolerance_m: float = 0.003
+    reach_m: float = 0.15
+    rebuilt_s: float = 2.0
+    rebuilt_tolerance_m: float = 0.004
+    grade_cost_m: float = 0.006
+    course_retries: int = 2
+    retry_bias_m: float = 0.006
+    max_opening_m: float = 0.03
+    verify_s: float = 5.0
+    verify_tolerance_m: float = 0.01
+
+    def to_json(self) -> dict:
+        d = asdict(self)
+        d["physics"] = self.physics.to_json()
+        return {"planner": "mason", **d}
+
+
+@dataclass
+class Placement:
+    """What one placement did: the candidates released, how many stayed, which failed the
+    commit checks, and the step it committed (None: the slot stays open)."""
+
+    course: int
+    role: str
+    released: int = 0
+    stayed: int = 0
+    failed: dict[str, int] = field(default_factory=dict)
+    layouts: int = 0
+    step: Step | None = None
+
+
+@dataclass(frozen=True)
+class _Saved:
+    snapshot: object
+    placed: dict
+    steps: list
+    remaining: list
+    placements: int
+    shortfalls: dict
+
+
+@dataclass(frozen=True)
+class _Candidate:
+    lay: Lay
+    pose: FeasiblePose
+    score: float
+    x_range: tuple[float, float]
+
+
+class MasonPlanner:
+    """Plans a :class:`~drystack.targets.Wall` as a mason lays one (see the module)."""
+
+    def __init__(
+        self,
+        stones: list[Stone],
+        wall: Wall,
+        config: MasonConfig = MasonConfig(),
+        seed: int = 0,
+        progress: Progress | None = None,
+        pool: CandidatePool | None = None,
+    ):
+        if len(stones) < 2 * wall.courses:
+            raise DrystackError(
+                f"too few stones: {len(stones)} for a {wall.courses}-course wall "
+                "(each course needs at least its two corner stones)"
+            )
+        ids = [s.id for s in stones]
+        if len(set(ids)) != len(ids):
+            raise DrystackError("two stones share an id; stone ids must be unique")
+        self.stones = list(stones)
+        self.wall = wall
+        self.config = config
+        self.seed = seed
+        self.rng = np.random.default_rng(seed)
+        self.progress = progress
+        self.pool = pool
+        self.max_width_m = wall.thickness_m + 2 * wall.overhang_m
+        self.layout_config = replace(config.layout, max_width_m=self.max_width_m)
+
+    # -- the wall ------------------------------------------------------------------------
+
+    def plan(self) -> Plan:
+        t0 = time.perf_counter()
+        wall = self.wall
+        self.placements: list[Placement] = []
+        self.steps: list[Step] = []
+        self.placed: dict[int, PlacedStone] = {}
+        self.shortfalls: list[str] = []
+        self.retries: list[dict] = []
+        # a stone's order in the set is no preference: the rng shuffles it once
+        order = self.rng.permutation(len(self.stones))
+        self.remaining = [self.stones[i] for i in order]
+        self.expected = self._expected_stones()
+        self.grade = graded(self.stones, wall.courses)
+        with World(self.config.physics) as world:
+            self.world = world
+            for s in self.stones:  # every body up front, so replays see the same world
+                world.body(s)
+            self._plan_courses()
+        seconds = time.perf_counter() - t0
+        self._report("done")
+        return self._plan(seconds)
+
+    def _plan(self, seconds: float) -> Plan:
+        wall = self.wall
+        per_course = [sum(p.course == c for p in self.placed.values()) for c in range(wall.courses)]
+        released = sum(p.released for p in self.placements)
+        stayed = sum(p.stayed for p in self.placements)
+        failed: dict[str, int] = {}
+        for p in self.placements:
+            for k, n in p.failed.items():
+                failed[k] = failed.get(k, 0) + n
+        metrics = {
+            "stones_per_course": per_course,
+            "stones_placed": len(self.steps),
+            "planning_seconds": seconds,
+            "seconds_per_stone": seconds / max(1, len(self.steps)),
+            "placements_attempted": len(self.placements),
+            "placements_failed": sum(p.step is None for p in self.placements),
+            "candidates": released,
+            "feasible": stayed,
+            "failed_checks": failed,
+            "shortfalls": list(self.shortfalls),
+            "course_retries": list(self.retries),
+        }
+        return Plan(
+            target=wall.to_json(),
+            stones={s.id: s for s in self.stones},
+            steps=list(self.steps),
+            seed=self.seed,
+            parameters={
+                "policy": "mason",
+                "planner": self.config.to_json(),
+                "drystack": __version__,
+            },
+            metrics=metrics,
+            unplaced=[s.id for s in self.remaining],
+        )
+
+    def _expected_stones(self) -> int:
+        mean_len = float(np.mean([s.extents_m[1] for s in self.stones]))
+        per = max(2, int(round(self.wall.length_m / mean_len)))
+        return min(len(self.stones), per * self.wall.courses)
+
+    def _report(self, what: str) -> None:
+        if self.progress is not None:
+            total = max(self.expected, len(self.steps))
+            self.progress(len(self.steps), total, what)
+
+    def _plan_courses(self) -> None:
+        """Algorithm 2's courses. A course left short (:meth:`_course_score`) is laid again
+        from where it began, each stone's cost in the layout moved at random
+        (``retry_bias_m`` s.d.), up to ``course_retries`` times, and the best attempt kept."""
+        wall = self.wall
+        self.bias: dict[str, float] = {}
+        self.notes: dict[int, list[str]] = {}
+        course = 0
+        while course < wall.courses:
+            self._lay_course(course)
+            if not any(p.course == course for p in self.placed.values()):
+                break
+            course += 1
+        self.shortfalls = [m for c in sorted(self.notes) for m in self.notes[c]]
+
+    def _lay_course(self, course: int, retry: bool = False) -> bool:
+        """Lay ``course`` (again, with ``retry``: from its first attempt on with the random
+        costs), up to ``course_retries`` more times while it is short; leaves the best attempt
+        in place and says whether it is complete."""
+        cfg = self.config
+        start = self._save()
+        best: tuple[tuple, _Saved] | None = None
+        latest = True
+        for attempt in range(cfg.course_retries + 1):
+            if attempt:
+                self._restore(start)
+            if attempt or retry:
+                self.bias = {
+                    s.id: float(self.rng.normal(0.0, cfg.retry_bias_m)) for s in self.stones
+                }
+            self.notes[course] = []
+            self._course(course)
+            score = self._course_score(course)
+            latest = best is None or score > best[0]
+            if latest:
+                best = (score, self._save())
+            if score[0]:
+                break
+            self.retries.append({"course": course, "attempt": attempt, "score": list(score)})
+        if not latest:
+            self._restore(best[1])
+        self.bias = {}
+        return bool(best[0][0])
+
+    def _bias(self) -> dict[str, float]:
+        """What laying each stone left costs beyond its fit (m): a stone graded for a higher
+        course ``grade_cost_m`` per course between, one graded for a lower course a third of
+        that, and a retry's random share."""
+        out = {}
+        for s in self.remaining:
+            d = self.grade[s.id] - self.course_now
+            cost = self.config.grade_cost_m * (d if d > 0 else -d / 3)
+            out[s.id] = cost + self.bias.get(s.id, 0.0)
+        return out
+
+    def _course_score(self, course: int) -> tuple:
+        """(complete, stones counted up to :data:`COMPLETE_STONES`, less the widest opening,
+        stones) of a course just laid: the larger, the better."""
+        stones = [p for p in self.placed.values() if p.course == course]
+        widest = max(openings(self.wall, stones))
+        n = len(stones)
+        ok = n >= COMPLETE_STONES and widest <= self.config.max_opening_m
+        return (ok, min(n, COMPLETE_STONES), -round(widest, 3), n)
+
+    def _save(self) -> _Saved:
+        saved = _Saved(
+            self.world.snapshot(),
+            dict(self.placed),
+            list(self.steps),
+            list(self.remaining),
+            len(self.placements),
+            {c: list(m) for c, m in self.notes.items()},
+        )
+        return saved
+
+    def _restore(self, saved: _Saved) -> None:
+        self.world.restore(saved.snapshot)
+        self.placed = dict(saved.placed)
+        self.steps = list(saved.steps)
+        self.remaining = list(saved.remaining)
+        self.notes = {c: list(m) for c, m in saved.shortfalls.items()}
+
+    # -- one course (Algorithm 2) -----------------------------------------------------------
+
+    def _course(self, course: int) -> None:
+        wall, cfg = self.wall, self.layout_config
+        below = [p for p in self.placed.values() if p.course == course - 1]
+        self.joints_below = [j for j in wall.joints(below) if j[0] > wall.x0_m and j[1] < wall.x1_m]
+        self.bed = self._bed()
+        self.line = self._line(course)
+        # the stones left shared out over the courses left
+        self.ration = max(3, len(self.remaining) // (wall.courses - course))
+        self.course_now = course
+        self._report(f"course {course + 1}: left corner")
+        left = self._place(course, "corner", wall.x0_m, wall.x1_m, "left")
+        if left is None:
+            self.notes[course].append(f"course {course + 1}: no corner stone stays at the left end")
+            return
+        self._report(f"course {course + 1}: right corner")
+        right = self._place(course, "corner", left[1], wall.x1_m, "right")
+        if right is None:
+            self.notes[course].append(
+                f"course {course + 1}: no corner stone stays at the right end"
+            )
+            right = (wall.x1_m + cfg.joint_m, wall.x1_m + cfg.joint_m)
+        start, end = left[1], right[0]
+        while end - start > self._shortest():
+            self._report(f"course {course + 1}: middle")
+            placed = self._place(course, "middle", start, end, "gap")
+            if placed is None:
+                break
+            start = placed[1]
+        stones = [p for p in self.placed.values() if p.course == course]
+        widest = max(openings(wall, stones))
+        if widest > 0.03:
+            self.notes[course].append(
+                f"course {course + 1}: an opening of {widest * 1000:.0f} mm that no stone left fills"
+            )
+
+    def _items(self) -> list[Lay]:
+        """The lays of the stones left that this course may use: below the top course only
+        those whose top is a bed for the next (:attr:`~drystack.walls.layout.Lay.top_flat` of
+        at least ``min_top_flat``), so that peaked stones are kept for the top."""
+        out = [lay for s in self.remaining for lay in lays(s)]
+        if self.course_now < self.wall.courses - 1:
+            out = [lay for lay in out if lay.top_flat >= self.config.min_top_flat]
+        return out
+
+    def _budget(self) -> LayoutConfig:
+        """The layout's settings with as many stones as the course's ration leaves."""
+        laid = sum(p.course == self.course_now for p in self.placed.values())
+        return replace(self.layout_config, max_stones=max(1, self.ration - laid))
+
+    def _shortest(self) -> float:
+        """The shortest length (m) along the wall any stone left can be laid in."""
+        lengths = [
+            lay.length_m
+            for s in self.remaining
+            for lay in lays(s)
+            if lay.width_m <= self.max_width_m
+        ]
+        return min(lengths, default=np.inf) + self.layout_config.joint_m
+
+    def _bed(self) -> Bed:
+        """The structure's height along the wall (across its thickness, the highest point)."""
+        wall, step = self.wall, 0.002
+        xs = np.arange(wall.x0_m - 0.02, wall.x1_m + 0.02, step)
+        ys = np.linspace(-0.35 * wall.thickness_m, 0.35 * wall.thickness_m, 7)
+        xy = np.array([(x, y) for x in xs for y in ys])
+        heights = HullTops(self.world)(xy).reshape(len(xs), len(ys)).max(axis=1)
+        return Bed(float(xs[0]), step, heights)
+
+    def _line(self, course: int) -> float:
+        """The course's line (m): the bed's typical height along the wall plus a thickness
+        graded from the stones left (the thickest share, in proportion to the courses left)."""
+        share = [
+            min(lay.height_m for lay in lays(s))
+            for s in self.remaining
+            if self.grade[s.id] == course
+        ]
+        if not share:
+            share = [min(lay.height_m for lay in lays(s)) for s in self.remaining]
+        inside = (
+            (self.bed.heights_m[10:-10]) if len(self.bed.heights_m) > 20 else self.bed.heights_m
+        )
+        base = float(np.median(inside)) if course > 0 else 0.0
+        return base + float(np.median(share))
+
+    # -- one placement (Algorithm 3, choosing among stones) ----------------------------------
+
+    def _layouts(self, start: float, end: float, side: str) -> list[Layout]:
+        """Layouts from ``start`` to ``end`` whose ``side`` stone (``left``: the first,
+        ``right``: the last, ``gap``: the first) differs, best first, up to ``choices``."""
+        cfg = self._budget()
+        items = self._items()
+        at_wall_start = side == "left"
+        closes_at_wall = side in ("left", "right")
+        close = cfg if closes_at_wall else replace(cfg, close_over_m=0.0)
+        stop = end if closes_at_wall else end - cfg.joint_m
+        out: list[Layout] = []
+        used: set[str] = set()
+        for _ in range(self.config.choices):
+            lay_out = layout(
+                items,
+                start,
+                stop,
+                self.bed,
+                self.line,
+                self.joints_below,
+                close,
+                joint_at_start=not at_wall_start,
+                used=frozenset(used),
+                bias=self._bias(),
+            )
+            if not lay_out.slots:
+                break
+            pick = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
+            out.append(lay_out)
+            used.add(pick.lay.stone.id)
+        return out
+
+    def _place(
+        self, course: int, role: str, start: float, end: float, side: str
+    ) -> tuple[float, float] | None:
+        """Lay one stone between ``start`` and ``end`` along the wall (``side``: ``left``
+        corner at ``start``, ``right`` corner at ``end``, or the next stone of the ``gap``
+        from ``start``); its extent along the wall, or None where none stays and stands."""
+        record = Placement(course, role)
+        self.placements.append(record)
+        layouts = self._layouts(start, end, side)
+        record.layouts = len(layouts)
+        if not layouts:
+            return None
+        wall, cfg = self.wall, self.layout_config
+        # the stones of the best layouts, a batch at a time: the best pose of a batch that
+        # stands is kept, else the next batch is released
+        batch = self.config.batch
+        for first in range(0, len(layouts), batch):
+            candidates: list[_Candidate] = []
+            for lay_out in layouts[first : first + batch]:
+                slot = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
+                lay = slot.lay
+                if side == "left":
+                    x = wall.x0_m - lay.x_lo_m
+                    shifts = list(self.config.shifts_m)
+                elif side == "right":
+                    x = wall.x1_m - lay.x_hi_m
+                    shifts = [-s for s in self.config.shifts_m]
+                elif len(lay_out.slots) == 1:  # the stone that closes the course: centred
+                    x = 0.5 * (start + end) - 0.5 * (lay.x_lo_m + lay.x_hi_m)
+                    shifts = [0.0]
+                else:
+                    x = start + cfg.joint_m - lay.x_lo_m
+                    shifts = list(self.config.shifts_m)
+                candidates += self._release(lay, [x + s for s in shifts], course, side, end, record)
+            candidates.sort(key=lambda c: c.score)
+            for cand in candidates:
+                failure = self._commit(cand, course, role, record)
+                if failure is None:
+                    return cand.x_range
+                record.failed[failure] = record.failed.get(failure, 0) + 1
+        return None
+
+    def _release(
+        self,
+        lay: Lay,
+        xs: list[float],
+        course: int,
+        side: str,
+        end: float,
+        record: Placement,
+    ) -> list[_Candidate]:
+        """Release ``lay``'s stone with its CoM over each of ``xs`` (across the wall, its hull
+        centred), just over the structure; score the poses where it stayed."""
+        stone, world = lay.stone, self.world
+        body = world.body(stone)
+        if not world.is_parked(body):
+            world.park(body)
+        tops = HullTops(world)
+        starts = [
+            release_pose(
+                world,
+                stone,
+                np.array([x, y - lay.y_mid_m]),
+                lay.rotation,
+                self.config.settle.clearance_m,
+                tops,
+            )
+            for x in xs
+            for y in self.config.sways_m
+        ]
+        run = evaluate_starts(world, stone, starts, self.config.settle, pool=self.pool)
+        record.released += len(starts)
+        record.stayed += len(run.poses)
+        hull = np.vstack(stone.parts)
+        up = np.array(lay.top_normal)
+        out = []
+        for fp in run.poses:
+            pts = fp.pose.apply(hull)
+            lo, hi = float(pts[:, 0].min()), float(pts[:, 0].max())
+            top = float(pts[:, 2].max())
+            tilt = float(np.arccos(min(1.0, abs(fp.pose.rotation.apply(up)[2]))))
+            score = (
+                abs(top - self.line)
+                + self.config.flat_weight_m * tilt
+                + self.config.slope_weight_m * _bearing_slope(fp)
+            )
+            if side == "left" or side == "gap":
+                rest = self._rest_cost(hi, end, side)
+                score += rest
+            else:
+                score += float(
+                    joint_miss(np.array([lo]), self.joints_below, self.layout_config.bond_m)[0]
+                    / self.layout_config.bond_m
+                    * self.layout_config.joint_cost_m
+                )
+            out.append(_Candidate(lay, fp, score, (lo, hi)))
+        return out
+
+    def _rest_cost(self, reach: float, end: float, side: str) -> float:
+        """What laying the rest of the course from ``reach`` to ``end`` costs (its layout's),
+        the joint at ``reach`` against the joints below included."""
+        cfg = replace(self._budget(), max_stones=max(1, self._budget().max_stones - 1))
+        if end - reach <= cfg.close_under_m + cfg.joint_m:
+            return 0.0
+        joint = float(joint_miss(np.array([reach]), self.joints_below, cfg.bond_m)[0])
+        close = cfg if side == "left" else replace(cfg, close_over_m=0.0)
+        stop = end if side == "left" else end - cfg.joint_m
+        rest = layout(
+            self._items(),
+            reach,
+            stop,
+            self.bed,
+            self.line,
+            self.joints_below,
+            replace(close, beam=16),
+            joint_at_start=True,
+            bias=self._bias(),
+        )
+        cost = rest.cost if np.isfinite(rest.cost) else cfg.opening_cost * (end - reach)
+        return cost + cfg.joint_cost_m * joint / cfg.bond_m
+
+    # -- the commit ------------------------------------------------------------------------
+
+    def _commit(self, cand: _Candidate, course: int, role: str, record: Placement) -> str | None:
+        """Put the candidate's stone into the wall if the wall then stands; the check that
+        failed otherwise (``stand``, ``tilt``, ``rebuilt``)."""
+        world, cfg = self.world, self.config
+        stone = cand.lay.stone
+        body = world.body(stone)
+        world.set_static(body, True)
+        world.set_pose(body, cand.pose.pose)
+        failure = self._stands(body)
+        if failure is None:
+            step = Step(
+                stone=stone.id,
+                pose=cand.pose.pose,
+                course=course,
+                role=role,
+                filter_sizes={"released": record.released, "stayed": record.stayed},
+                features={
+                    "score": cand.score,
+                    "header": cand.lay.header,
+                    "x_range_m": list(cand.x_range),
+                    "line_m": self.line,
+                },
+                trial=1,
+                candidates=record.released,
+            )
+            report = verify(
+                self._plan_with(step), cfg.rebuilt_s, cfg.rebuilt_tolerance_m, cfg.physics
+            )
+            if not report.passed:
+                failure = "rebuilt"
+        if failure is not None:
+            world.park(body)
+            return failure
+        self.steps.append(step)
+        record.step = step
+        self.placed[body] = PlacedStone.at(body, stone, cand.pose.pose, course, role)
+        self.remaining.remove(stone)
+        self.bed = self._bed()
+        return None
+
+    def _plan_with(self, step: Step) -> Plan:
+        return Plan(
+            target=self.wall.to_json(),
+            stones={s.id: s for s in self.stones},
+            steps=[*self.steps, step],
+            seed=self.seed,
+        )
+
+    def _stands(self, body: int) -> str | None:
+        """Whether the wall, with ``body`` just put in, stands: the stones within ``reach_m``
+        of it along the wall dynamic, for ``stand_s`` and then tilted ``tilt_deg`` toward
+        either face; None if it does, else the test it fails. Run in a copy of the world."""
+        cfg, world = self.config, self.world
+        x = world.pose(body).p[0]
+        near = [b for b, p in self.placed.items() if abs(p.com[0] - x) <= cfg.reach_m] + [body]
+        stones = {s.id: s for s in self.stones}
+        with World.from_snapshot(world.snapshot(), stones, cfg.physics) as copy:
+            copy.set_dynamic_only(frozenset(near))
+            start = {b: copy.pose(b) for b in near}
+            dt = cfg.physics.timestep_s
+            copy.step(int(round(cfg.stand_s / dt)))
+            if not copy.held_still(start, cfg.stand_tolerance_m):
+                return "stand"
+            if cfg.tilt_deg <= 0:
+                return None
+            standing = copy.save_state()
+            g = cfg.physics.gravity_m_s2
+            a = np.radians(cfg.tilt_deg)
+            for direction in (1.0, -1.0):
+                copy.restore_state(standing)
+                begin = {b: copy.pose(b) for b in near}
+                copy.pb.setGravity(
+                    0.0, direction * g * np.sin(a), -g * np.cos(a), physicsClientId=copy.client
+                )
+                copy.step(int(round(cfg.tilt_s / dt)))
+                copy.pb.setGravity(0.0, 0.0, -g, physicsClientId=copy.client)
+                if not copy.held_still(begin, cfg.tilt_tolerance_m):
+                    return "tilt"
+            return None
+
+
+def graded(stones: list[Stone], courses: int) -> dict[str, int]:
+    """The course (0: the first) each stone is graded for: the stones sorted by how thick they
+    lie (their thinnest lay), thickest first, shared out evenly over the courses, as a mason
+    sorts the pile (large stones low)."""
+    order = sorted(stones, key=lambda s: (-min(lay.height_m for lay in lays(s)), s.id))
+    per = len(order) / courses
+    return {s.id: min(courses - 1, int(i / per)) for i, s in enumerate(order)}
+
+
+def _bearing_slope(fp: FeasiblePose) -> float:
+    """How steep (rad) the faces a settled stone bears on are: the angle of its contacts'
+    normals from vertical, averaged by their normal forces (0 for a stone on level beds; a
+    stone wedged on the shoulders of the stones below rocks or slides when the wall tilts)."""
+    forces = np.array([c.normal_force_n for c in fp.contacts])
+    if len(forces) == 0 or forces.sum() <= 0:
+        return np.pi / 2
+    angles = np.arccos(np.clip([abs(c.normal[2]) for c in fp.contacts], 0.0, 1.0))
+    return float(np.dot(forces, angles) / forces.sum())
+
+
+def plan_mason_wall(
+    stones: list[Stone],
+    wall: Wall = Wall(),
+    config: MasonConfig = MasonConfig(),
+    seed: int = 0,
+    progress: Progress | None = None,
+    pool: CandidatePool | None = None,
+) -> Plan:
+    """Plan a wall as a mason lays one (:class:`MasonPlanner`)."""
+    return MasonPlanner(stones, wall, config, seed, progress, pool).plan()

@@ -1,0 +1,166 @@
+"""The mason's wall planner, its course layout and the wall-quality figures."""
+
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import trimesh
+
+from drystack.geometry import Pose
+from drystack.plan import Plan, Step, load_plan, save_plan
+from drystack.stones import stone_from_mesh
+from drystack.targets import Wall
+from drystack.verify import verify
+from drystack.walls.layout import Bed, LayoutConfig, joint_miss, layout, lays
+from drystack.walls.quality import openings, placed_stones, quality, tilt_margin_deg
+
+
+def box(x: float, y: float, z: float, name: str):
+    return stone_from_mesh(trimesh.creation.box((x, y, z)), name)
+
+
+def test_a_box_lies_flat_as_a_stretcher_and_as_a_header():
+    stone = box(0.08, 0.05, 0.03, "b")
+    found = lays(stone)
+    assert found, "a box has flat lays"
+    for lay in found:
+        assert lay.height_m == pytest.approx(0.03, abs=1e-3)
+        assert lay.top_flat == pytest.approx(1.0, abs=0.05)
+        if lay.header:
+            assert (lay.length_m, lay.width_m) == pytest.approx((0.05, 0.08), abs=1e-3)
+        else:
+            assert (lay.length_m, lay.width_m) == pytest.approx((0.08, 0.05), abs=1e-3)
+
+
+def flat_bed(x0=-0.02, x1=0.4):
+    return Bed(x0, 0.002, np.zeros(int((x1 - x0) / 0.002)))
+
+
+def test_a_layout_closes_the_course_with_stones_laid_once():
+    stones = [box(0.06 + 0.005 * k, 0.05, 0.03, f"b{k}") for k in range(8)]
+    items = [lay for s in stones for lay in lays(s)]
+    out = layout(items, 0.0, 0.32, flat_bed(), 0.03, [], LayoutConfig(), joint_at_start=False)
+    ids = [s.lay.stone.id for s in out.slots]
+    assert len(ids) == len(set(ids))
+    assert out.slots[0].x_lo_m == pytest.approx(0.0)
+    assert out.opening_m <= LayoutConfig().close_under_m
+    for a, b in zip(out.slots, out.slots[1:]):
+        assert b.x_lo_m == pytest.approx(a.x_hi_m + LayoutConfig().joint_m)
+
+
+def test_a_layout_breaks_joint_with_the_course_below():
+    stones = [box(0.05 + 0.004 * k, 0.05, 0.03, f"b{k}") for k in range(12)]
+    items = [lay for s in stones for lay in lays(s)]
+    below = [(0.079, 0.081), (0.159, 0.161), (0.239, 0.241)]
+    out = layout(items, 0.0, 0.32, flat_bed(), 0.03, below, LayoutConfig(), joint_at_start=False)
+    inner = [s.x_hi_m for s in out.slots[:-1]]
+    assert inner and np.all(joint_miss(np.array(inner), below, 0.02) == 0.0)
+
+
+def test_a_layout_prefers_stones_that_fill_their_bed_to_the_line():
+    thin = [box(0.08, 0.05, 0.02, f"t{k}") for k in range(4)]
+    thick = [box(0.08, 0.05, 0.04, f"k{k}") for k in range(4)]
+    items = [lay for s in thin + thick for lay in lays(s)]
+    out = layout(items, 0.0, 0.16, flat_bed(), 0.04, [], LayoutConfig(), joint_at_start=False)
+    assert out.slots and all(s.lay.stone.id.startswith("k") for s in out.slots)
+
+
+def boxes_plan(spans, height=0.03, width=0.06):
+    """A one-course plan of boxes lying at ``spans`` (x intervals) on the ground."""
+    stones, steps = {}, []
+    for k, (lo, hi) in enumerate(spans):
+        s = box(hi - lo, width, height, f"b{k}")
+        stones[s.id] = s
+        steps.append(Step(s.id, Pose((0.5 * (lo + hi), 0.0, 0.5 * height), (0, 0, 0, 1)), 0))
+    wall = Wall(length_m=0.32, thickness_m=0.07, courses=1)
+    return Plan(wall.to_json(), stones, steps, 0), wall
+
+
+def test_the_quality_figures_of_a_course_of_boxes():
+    plan, wall = boxes_plan([(0.0, 0.1), (0.12, 0.2), (0.2, 0.3)])
+    q = quality(plan, wall)
+    assert q["stones_per_course"] == [3] and q["complete"]
+    volume = (0.1 + 0.08 + 0.1) * 0.06 * 0.03
+    assert q["filling_ratio"] == pytest.approx(volume / (0.32 * 0.07 * 0.03), rel=1e-3)
+    assert q["widest_opening_m"] == pytest.approx(0.02, abs=1e-4)
+    assert q["levelness_m"] == pytest.approx(0.0, abs=1e-6)
+    spans = openings(wall, placed_stones(plan))
+    assert spans == pytest.approx([0.0, 0.02, 0.0, 0.02], abs=1e-4)
+
+
+def test_the_tilt_margin_of_a_slender_block_is_where_it_tips():
+    # a 2 x 2 x 10 cm block tips over its edge at atan(1 / 5) = 11.3 deg
+    s = box(0.02, 0.02, 0.10, "tall")  # its frame's x along its length: stood up on end
+    up = (0.0, float(np.sin(np.pi / 4)), 0.0, float(np.cos(np.pi / 4)))
+    plan = Plan(Wall().to_json(), {"tall": s}, [Step("tall", Pose((0.1, 0, 0.05), up))], 0)
+    margin = tilt_margin_deg(plan, resolution_deg=0.5)
+    assert 8.0 <= margin <= 11.5
+
+
+@pytest.fixture(scope="module")
+def small_wall(tmp_path_factory):
+    from drystack.plan import stage_stones
+    from drystack.stonegen import generate_mesh
+    from drystack.walls.mason import plan_mason_wall
+
+    folder = tmp_path_factory.mktemp("mason")
+    stones = [stone_from_mesh(generate_mesh("block", 4, i), f"block-{i:03d}") for i in range(10)]
+    stones = stage_stones(stones, folder)
+    wall = Wall(length_m=0.2, courses=2)
+    plan = plan_mason_wall(stones, wall, seed=2)
+    return plan, wall, stones, folder
+
+
+def test_a_mason_wall_has_its_courses_and_stands_rebuilt_from_its_file(small_wall):
+    plan, wall, _, folder = small_wall
+    assert [n >= 2 for n in plan.stones_per_course()] == [True, True]
+    loaded = load_plan(save_plan(plan, folder / "plan.json"))
+    assert verify(loaded, 5.0, 0.01).passed
+    first = [s for s in plan.steps if s.course == 0]
+    assert first[0].role == "corner" and first[1].role == "corner"
+    # the stones lie inside the wall's length (a corner may stand out by a few mm)
+    for p in placed_stones(plan):
+        assert wall.x0_m - 0.005 <= p.x_range[0] and p.x_range[1] <= wall.x1_m + 0.005
+
+
+def test_the_same_seed_plans_the_same_mason_wall(small_wall):
+    from drystack.walls.mason import plan_mason_wall
+
+    plan, wall, stones, _ = small_wall
+    again = plan_mason_wall(stones, wall, seed=2)
+    assert [s.to_json() for s in again.steps] == [s.to_json() for s in plan.steps]
+
+
+def test_drystack_wall_lists_its_variants_and_refuses_an_unknown_one(capsys):
+    from drystack.cli import main
+
+    assert main(["wall", "--list-variants"]) == 0
+    listed = capsys.readouterr().out
+    assert "paper" in listed and "mason" in listed and "greedy" in listed
+    assert main(["wall", "--variant", "telepathy", "--out", "x"]) == 2
+    err = capsys.readouterr().err
+    assert "unknown wall variant 'telepathy'" in err and "Traceback" not in err
+
+
+def test_drystack_wall_refuses_an_out_that_is_a_file(tmp_path, capsys):
+    from drystack.cli import main
+
+    f = tmp_path / "plan.txt"
+    f.write_text("not a folder")
+    assert main(["wall", "--generate", "shale:8", "--out", str(f)]) == 2
+    assert "is a file" in capsys.readouterr().err
+    assert f.read_text() == "not a folder"
+
+
+def test_drystack_verify_json_reports_the_wall_quality(small_wall, tmp_path, capsys):
+    from drystack.cli import main
+
+    plan, *_ = small_wall
+    path = save_plan(plan, tmp_path / "plan.json")
+    assert main(["verify", str(path), "--json"]) == 0
+    out = json.loads(capsys.readouterr().out)
+    q = out["quality"]
+    assert q["stones_per_course"] == plan.stones_per_course()
+    assert q["tilt_margin_deg"] > 0 and 0 < q["filling_ratio"] < 1
