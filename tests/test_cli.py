@@ -141,7 +141,20 @@ def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, 
 def test_wall_with_beds_asked_lays_the_middle_course_on_them(tmp_path):
     out = tmp_path / "beds"
     args = ["wall", "--variant", "greedy", "--generate", "shale:8", "--seed", "2"]
-    args += ["--length", "0.2", "--courses", "3", "--orientations", "2", "--max-trials", "2", "--min-bed", "6", "--out", str(out)]
+    args += [
+        "--length",
+        "0.2",
+        "--courses",
+        "3",
+        "--orientations",
+        "2",
+        "--max-trials",
+        "2",
+        "--min-bed",
+        "6",
+        "--out",
+        str(out),
+    ]
     assert main(args) == 0
     steps = json.loads((out / "plan.json").read_text())["steps"]
     middle = [s["features"]["bed_area_m2"] for s in steps if s["course"] == 1]

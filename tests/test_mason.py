@@ -164,3 +164,23 @@ def test_drystack_verify_json_reports_the_wall_quality(small_wall, tmp_path, cap
     q = out["quality"]
     assert q["stones_per_course"] == plan.stones_per_course()
     assert q["tilt_margin_deg"] > 0 and 0 < q["filling_ratio"] < 1
+
+
+def test_drystack_wall_refuses_a_greedy_option_without_its_variant(tmp_path, capsys):
+    from drystack.cli import main
+
+    out = tmp_path / "w"
+    assert main(["wall", "--generate", "shale:8", "--support", "contacts", "--out", str(out)]) == 2
+    err = capsys.readouterr().err
+    assert "--support is an option of the greedy planner" in err and "--variant greedy" in err
+    assert not out.exists()
+
+
+def test_the_mason_settings_at_another_engine_rate_last_as_long():
+    from drystack.walls.mason import MasonConfig
+
+    base = MasonConfig()
+    fast = base.at_rate(480.0)
+    assert fast.physics.timestep_s == pytest.approx(1 / 480)
+    assert fast.settle.hold_steps == 2 * base.settle.hold_steps
+    assert fast.stand_s == base.stand_s and fast.to_json()["physics"]["timestep_s"] == 1 / 480

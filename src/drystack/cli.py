@@ -286,6 +286,7 @@ def cmd_wall(args) -> int:
     if out.exists() and not out.is_dir():
         raise DrystackError(f"--out {out}: is a file, not a folder")
     if variant.planner == "mason":
+        _refuse_greedy_options(args)
         return _mason_wall(args, out)
     try:
         wall = Wall(
@@ -399,13 +400,33 @@ def cmd_wall(args) -> int:
     return 0
 
 
+MASON_WALL_OPTIONS = frozenset(
+    {"generate", "stones", "scale", "length", "thickness", "courses", "seed", "workers"}
+    | {"physics_hz", "friction_anchor", "gif", "out", "variant", "list_variants"}
+)
+"""The ``drystack wall`` options the mason planner takes; the others are the greedy planner's."""
+
+
+def _refuse_greedy_options(args) -> None:
+    """A one-line error for an option of the greedy planner given to the mason planner (it would
+    be ignored)."""
+    defaults = vars(build_parser().parse_args(["wall"]))
+    for key, value in vars(args).items():
+        if key in MASON_WALL_OPTIONS or key not in defaults or key in ("func", "command"):
+            continue
+        if value != defaults[key]:
+            flag = "--" + key.replace("_", "-")
+            raise DrystackError(
+                f"{flag} is an option of the greedy planner: add --variant greedy (or paper)"
+            )
+
+
 def _mason_wall(args, out: Path) -> int:
     """``drystack wall`` with the mason planner: plan, write, verify, and say how it came out;
     exit 1 where the plan does not stand rebuilt from its file."""
-    from drystack.feasible import at_engine_rate
-    from drystack.plan import stage_stones
+    from drystack.plan import load_plan, stage_stones
     from drystack.targets import Wall
-    from drystack.verify import verify
+    from drystack.verify import planned_physics, verify
     from drystack.walls.mason import MasonConfig, plan_mason_wall
     from drystack.walls.quality import quality, tilt_margin_deg
 
@@ -416,9 +437,7 @@ def _mason_wall(args, out: Path) -> int:
     stones = load_stones(args)
     out.mkdir(parents=True, exist_ok=True)
     stones = stage_stones(stones, out)
-    config = (
-        at_engine_rate(MasonConfig(), args.physics_hz) if args.physics_hz != 240 else MasonConfig()
-    )
+    config = MasonConfig().at_rate(args.physics_hz) if args.physics_hz != 240 else MasonConfig()
     config = replace(config, physics=replace(config.physics, friction_anchor=args.friction_anchor))
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
         plan = plan_mason_wall(
@@ -459,6 +478,8 @@ def _mason_wall(args, out: Path) -> int:
         console.print(f"[yellow]short:[/yellow] {note}", highlight=False, soft_wrap=True)
     for p in paths.values():
         console.print(f"wrote {p}")
+    written = load_plan(paths["plan"])  # as drystack verify reads it: from the file alone
+    report = verify(written, config.verify_s, config.verify_tolerance_m, planned_physics(written))
     if not report.passed:
         err_console.print(
             f"[red]the plan does not stand:[/red] rebuilt from {paths['plan']}, a stone moves "

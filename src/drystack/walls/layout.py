@@ -115,8 +115,8 @@ _LAYS: dict[str, list[Lay]] = {}
 def lays(stone: Stone, rests: int = 2, flat_factor: float = 1.3) -> list[Lay]:
     """The ways ``stone`` is laid in a wall: on each of the ``rests`` stable faces of its hull
     (trimesh's stable poses) that leave it no taller than ``flat_factor`` times its thinnest
-    extent and whose top and bottom faces together cover most of its footprint
-    (:attr:`Lay.top_flat` + :attr:`Lay.bottom_flat`), turned as a stretcher (narrowest across
+    extent, those whose top and bottom faces together cover most of its footprint
+    (:attr:`Lay.top_flat` + :attr:`Lay.bottom_flat`) first, turned as a stretcher (narrowest across
     the wall) and as a header (shortest along it), each either way round: up to ``4 * rests``
     lays, the best bedded first."""
     key = f"{stone.content_hash}:{rests}:{flat_factor}"

@@ -6,20 +6,22 @@ one end until the course closes), and Algorithm 1 still decides where a stone co
 (released in PyBullet and kept only where it stays). What differs from the paper's greedy
 placement:
 
+- the pile is graded into courses by thickness (:func:`graded`), thickest low;
 - each course is first laid out along the wall (:mod:`drystack.walls.layout`): which stones,
   turned which way, so that the course closes at the wall's end with no opening, its joints
   fall over the middles of the stones below, and each stone's thickness fills its bed up to the
-  course's line; the thickest stones go low (each course's line from the thickest of the
-  stones left, in proportion to the courses left);
-- a placement releases the first stone of each of several of the best layouts, each just over
-  its bed and a joint's width from its neighbour, on the structure frozen; of the poses where a
-  stone stayed, it keeps the one whose top lies nearest the line, flattest, and from whose far
-  end the rest of the course lays out best;
+  course's line;
+- a placement releases the first stone of each of several of the best layouts just over its
+  bed, a joint's width from its neighbour, the stones near it dynamic; of the poses where a
+  stone stayed, it keeps the one whose top lies nearest the line, flattest, bearing on the
+  least steep faces, and from whose far end the rest of the course lays out best;
 - a pose is committed only if the wall so far then stands with its stones dynamic, tilted
-  toward either face, and rebuilt from the plan alone (as ``drystack verify`` rebuilds it).
+  toward either face, and, rebuilt from the plan alone (as ``drystack verify`` rebuilds it),
+  survives the shake a finished wall is judged by;
+- a course left short is laid again; the finished plan is trimmed until it verifies.
 
-The structure is static while candidates settle and each stone stays where the plan puts it,
-so the planning world always holds the plan's poses.
+Placed stones are never stepped between placements (candidates settle in runs restored after
+each, commits are checked in copies), so the planning world always holds the plan's poses. ``docs/walls.md`` says what each of these bought.
 """
 
 from __future__ import annotations
@@ -44,7 +46,7 @@ from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.stones import Stone
 from drystack.targets import PlacedStone, Wall
-from drystack.verify import verify
+from drystack.verify import shake, verify
 from drystack.walls.layout import Bed, Lay, Layout, LayoutConfig, joint_miss, layout, lays
 from drystack.walls.quality import COMPLETE_STONES, openings
 
@@ -56,13 +58,13 @@ Progress = Callable[[int, int, str], None]
 SETTLE = FeasibleConfig(
     dynamics="local",
     clearance_m=0.002,
-    accept_distance_m=0.025,
-    accept_angle_deg=30.0,
+    accept_distance_m=0.04,
+    accept_angle_deg=35.0,
     hold_steps=60,
     early_exit_factor=2.0,
 )
 """Algorithm 1's test for a stone released just over its bed: it must come to rest within
-25 mm and 30 deg of where it was released, the structure static."""
+40 mm and 35 deg of where it was released."""
 
 
 @dataclass(frozen=True)
@@ -73,8 +75,9 @@ class MasonConfig:
     layout: LayoutConfig = field(default_factory=LayoutConfig)
     settle: FeasibleConfig = SETTLE
     choices: int = 6
-    batch: int = 3
-    shifts_m: tuple[float, ...] = (0.0, 0.003)
+    max_course_stones: int = 5
+    shifts_m: tuple[float, ...] = (0.0, 0.004, 0.008)
+    insets_m: tuple[float, ...] = (0.0, 0.005, 0.01)
     sways_m: tuple[float, ...] = (0.0, -0.004, 0.004)
     flat_weight_m: float = 0.05
     slope_weight_m: float = 0.02
@@ -85,8 +88,10 @@ class MasonConfig:
     tilt_s: float = 0.5
     tilt_tolerance_m: float = 0.003
     reach_m: float = 0.15
-    rebuilt_s: float = 2.0
-    rebuilt_tolerance_m: float = 0.004
+    shake_m: float = 0.002
+    shake_hz: float = 2.0
+    shake_s: float = 5.0
+    shake_tolerance_m: float = 0.005
     grade_cost_m: float = 0.006
     course_retries: int = 2
     retry_bias_m: float = 0.006
@@ -98,6 +103,18 @@ class MasonConfig:
         d = asdict(self)
         d["physics"] = self.physics.to_json()
         return {"planner": "mason", **d}
+
+    def at_rate(self, hz: float) -> MasonConfig:
+        """These settings with the engine stepped at ``hz`` a second, the settle test's step
+        counts scaled so that each lasts as long."""
+        if not hz > 0:
+            raise ValueError("the engine's rate must be positive")
+        factor = hz * self.physics.timestep_s
+        return replace(
+            self,
+            physics=replace(self.physics, timestep_s=1.0 / hz),
+            settle=self.settle.at_rate(factor),
+        )
 
 
 @dataclass
@@ -182,6 +199,8 @@ class MasonPlanner:
             for s in self.stones:  # every body up front, so replays see the same world
                 world.body(s)
             self._plan_courses()
+            self._trim_to_verify()
+            self.shortfalls = [m for c in sorted(self.notes) for m in self.notes[c]]
         seconds = time.perf_counter() - t0
         self._report("done")
         return self._plan(seconds)
@@ -207,6 +226,7 @@ class MasonPlanner:
             "failed_checks": failed,
             "shortfalls": list(self.shortfalls),
             "course_retries": list(self.retries),
+            "trimmed": list(self.trimmed),
         }
         return Plan(
             target=wall.to_json(),
@@ -246,6 +266,30 @@ class MasonPlanner:
                 break
             course += 1
         self.shortfalls = [m for c in sorted(self.notes) for m in self.notes[c]]
+
+    def _trim_to_verify(self) -> None:
+        """Take the last stones off until the plan stands rebuilt from its poses as ``drystack
+        verify`` checks it (``verify_s``, ``verify_tolerance_m``): a stone that passed its own
+        commit (2 s) may still creep past the tolerance over 5 s."""
+        cfg = self.config
+        self.trimmed: list[str] = []
+        while self.steps:
+            plan = Plan(self.wall.to_json(), {s.id: s for s in self.stones}, self.steps, self.seed)
+            if verify(plan, cfg.verify_s, cfg.verify_tolerance_m, cfg.physics).passed:
+                return
+            step = self.steps.pop()
+            for record in self.placements:
+                if record.step is step:
+                    record.step = None
+            body = self.world.body_of(step.stone)
+            del self.placed[body]
+            self.world.park(body)
+            self.remaining.append(self.world.stone_of(body))
+            self.trimmed.append(step.stone)
+            self.notes.setdefault(step.course, []).append(
+                f"course {step.course + 1}: {step.stone} taken off again (the plan did not "
+                f"stand {cfg.verify_s:g} s rebuilt)"
+            )
 
     def _lay_course(self, course: int, retry: bool = False) -> bool:
         """Lay ``course`` (again, with ``retry``: from its first attempt on with the random
@@ -313,6 +357,7 @@ class MasonPlanner:
         self.steps = list(saved.steps)
         self.remaining = list(saved.remaining)
         self.notes = {c: list(m) for c, m in saved.shortfalls.items()}
+        self.placements = self.placements[: saved.placements]
 
     # -- one course (Algorithm 2) -----------------------------------------------------------
 
@@ -323,7 +368,10 @@ class MasonPlanner:
         self.bed = self._bed()
         self.line = self._line(course)
         # the stones left shared out over the courses left
-        self.ration = max(3, len(self.remaining) // (wall.courses - course))
+        self.ration = min(
+            self.config.max_course_stones,
+            max(3, len(self.remaining) // (wall.courses - course)),
+        )
         self.course_now = course
         self._report(f"course {course + 1}: left corner")
         left = self._place(course, "corner", wall.x0_m, wall.x1_m, "left")
@@ -346,7 +394,7 @@ class MasonPlanner:
             start = placed[1]
         stones = [p for p in self.placed.values() if p.course == course]
         widest = max(openings(wall, stones))
-        if widest > 0.03:
+        if widest > self.config.max_opening_m:
             self.notes[course].append(
                 f"course {course + 1}: an opening of {widest * 1000:.0f} mm that no stone left fills"
             )
@@ -446,33 +494,30 @@ class MasonPlanner:
         if not layouts:
             return None
         wall, cfg = self.wall, self.layout_config
-        # the stones of the best layouts, a batch at a time: the best pose of a batch that
-        # stands is kept, else the next batch is released
-        batch = self.config.batch
-        for first in range(0, len(layouts), batch):
-            candidates: list[_Candidate] = []
-            for lay_out in layouts[first : first + batch]:
-                slot = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
-                lay = slot.lay
-                if side == "left":
-                    x = wall.x0_m - lay.x_lo_m
-                    shifts = list(self.config.shifts_m)
-                elif side == "right":
-                    x = wall.x1_m - lay.x_hi_m
-                    shifts = [-s for s in self.config.shifts_m]
-                elif len(lay_out.slots) == 1:  # the stone that closes the course: centred
-                    x = 0.5 * (start + end) - 0.5 * (lay.x_lo_m + lay.x_hi_m)
-                    shifts = [0.0]
-                else:
-                    x = start + cfg.joint_m - lay.x_lo_m
-                    shifts = list(self.config.shifts_m)
-                candidates += self._release(lay, [x + s for s in shifts], course, side, end, record)
-            candidates.sort(key=lambda c: c.score)
-            for cand in candidates:
-                failure = self._commit(cand, course, role, record)
-                if failure is None:
-                    return cand.x_range
-                record.failed[failure] = record.failed.get(failure, 0) + 1
+        # the first stone of each of the best layouts: the best pose that stands is kept
+        candidates: list[_Candidate] = []
+        for lay_out in layouts:
+            slot = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
+            lay = slot.lay
+            if side == "left":
+                x = wall.x0_m - lay.x_lo_m
+                shifts = list(self.config.insets_m)
+            elif side == "right":
+                x = wall.x1_m - lay.x_hi_m
+                shifts = [-s for s in self.config.insets_m]
+            elif len(lay_out.slots) == 1:  # the stone that closes the course: centred
+                x = 0.5 * (start + end) - 0.5 * (lay.x_lo_m + lay.x_hi_m)
+                shifts = [0.0, -0.002, 0.002]
+            else:
+                x = start + cfg.joint_m - lay.x_lo_m
+                shifts = list(self.config.shifts_m)
+            candidates += self._release(lay, [x + s for s in shifts], course, side, end, record)
+        candidates.sort(key=lambda c: c.score)
+        for cand in candidates:
+            failure = self._commit(cand, course, role, record)
+            if failure is None:
+                return cand.x_range
+            record.failed[failure] = record.failed.get(failure, 0) + 1
         return None
 
     def _release(
@@ -558,7 +603,8 @@ class MasonPlanner:
 
     def _commit(self, cand: _Candidate, course: int, role: str, record: Placement) -> str | None:
         """Put the candidate's stone into the wall if the wall then stands; the check that
-        failed otherwise (``stand``, ``tilt``, ``rebuilt``)."""
+        failed otherwise (``stand``, ``tilt``, ``shake``: the plan so far, rebuilt from its
+        poses alone, shaken across as finished walls are, no stone moving ``shake_tolerance_m``)."""
         world, cfg = self.world, self.config
         stone = cand.lay.stone
         body = world.body(stone)
@@ -581,11 +627,16 @@ class MasonPlanner:
                 trial=1,
                 candidates=record.released,
             )
-            report = verify(
-                self._plan_with(step), cfg.rebuilt_s, cfg.rebuilt_tolerance_m, cfg.physics
+            shaken = shake(
+                self._plan_with(step),
+                cfg.shake_m,
+                cfg.shake_hz,
+                cfg.shake_s,
+                tolerance_m=cfg.shake_tolerance_m,
+                physics=cfg.physics,
             )
-            if not report.passed:
-                failure = "rebuilt"
+            if shaken.failed:
+                failure = "shake"
         if failure is not None:
             world.park(body)
             return failure

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
+from drystack.errors import DrystackError
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan
 from drystack.targets import PlacedStone, Wall
@@ -22,9 +23,13 @@ COMPLETE_STONES = 3
 
 
 def wall_of(plan: Plan) -> Wall:
-    """The :class:`~drystack.targets.Wall` a plan's target records."""
+    """The :class:`~drystack.targets.Wall` a plan's target records (a one-line error for one
+    that is no wall)."""
     fields = set(Wall.__dataclass_fields__)
-    return Wall(**{k: v for k, v in plan.target.items() if k in fields})
+    try:
+        return Wall(**{k: v for k, v in plan.target.items() if k in fields})
+    except (TypeError, ValueError) as e:
+        raise DrystackError(f"the plan's target is not a wall: {e}") from None
 
 
 def placed_stones(plan: Plan) -> list[PlacedStone]:
@@ -103,7 +108,9 @@ def tilt_margin_deg(
     """The tilting-table test: the largest base tilt (deg) toward either face of the wall
     (+y, -y) and either end (+x, -x) at which the rebuilt plan stands ``seconds`` with no stone
     moving more than ``tolerance_m``; the least over the four directions, found by bisection to
-    ``resolution_deg``. 0 for a plan that does not stand untilted."""
+    ``resolution_deg``. 0 for a plan that does not stand untilted, or has no stone."""
+    if not plan.steps:
+        return 0.0
     with World(physics) as world:
         bodies = rebuild(world, plan)
         world.step(int(round(0.5 / physics.timestep_s)))
