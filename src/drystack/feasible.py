@@ -168,18 +168,18 @@ class FeasibleConfig:
             )
 
 
-def at_engine_rate(config, hz: float):
-    """``config``, a planner's settings (a frozen dataclass with ``physics`` and ``feasible``:
-    a wall's or a tower's), with the engine stepped at ``hz`` a second (240 by default): the
-    timestep 1/``hz``, and the feasible test's step counts scaled so that each lasts as long as
-    before (the settings in seconds stay as they are)."""
+def at_engine_rate(config, hz: float, field: str = "feasible"):
+    """``config``, a planner's settings (a frozen dataclass with ``physics`` and a
+    :class:`FeasibleConfig` named ``field``: a wall's or a tower's), with the engine stepped at
+    ``hz`` a second (240 by default): the timestep 1/``hz``, and the feasible test's step counts
+    scaled so that each lasts as long as before (the settings in seconds stay as they are)."""
     if not hz > 0:
         raise ValueError("the engine's rate must be positive")
     factor = hz * config.physics.timestep_s
     return replace(
         config,
         physics=replace(config.physics, timestep_s=1.0 / hz),
-        feasible=config.feasible.at_rate(factor),
+        **{field: getattr(config, field).at_rate(factor)},
     )
 
 

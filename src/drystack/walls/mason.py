@@ -39,6 +39,7 @@ from drystack.feasible import (
     FeasibleConfig,
     FeasiblePose,
     HullTops,
+    at_engine_rate,
     evaluate_starts,
     release_pose,
 )
@@ -106,15 +107,8 @@ class MasonConfig:
 
     def at_rate(self, hz: float) -> MasonConfig:
         """These settings with the engine stepped at ``hz`` a second, the settle test's step
-        counts scaled so that each lasts as long."""
-        if not hz > 0:
-            raise ValueError("the engine's rate must be positive")
-        factor = hz * self.physics.timestep_s
-        return replace(
-            self,
-            physics=replace(self.physics, timestep_s=1.0 / hz),
-            settle=self.settle.at_rate(factor),
-        )
+        counts scaled so that each lasts as long (:func:`~drystack.feasible.at_engine_rate`)."""
+        return at_engine_rate(self, hz, "settle")
 
 
 @dataclass
