@@ -3,7 +3,7 @@ wall (0.32 m x 0.07 m, 4 courses) from generated stones, and every wall is verif
 its file, 5 s, 10 mm), shaken (2 mm at 2 Hz across, 5 s) and tilted (the tilt margin), with the
 wall-quality figures of :func:`drystack.walls.quality.quality`. Prints a Markdown table and
 writes results/<name>.json and .md. Resumable: each wall is kept in results/<name>-runs/ and
-not planned again (a wall of changed stones or settings is).
+not planned again (a wall of changed stones, settings or planner code is).
 
     python benchmarks/wall_variants.py [--variants mason,greedy,paper] [--seeds 1-10]
                                        [--generate shale:24] [--workers 2] [--name wall-variants]
@@ -40,6 +40,24 @@ def seeds_of(spec: str) -> list[int]:
     return [int(s) for s in spec.split(",")]
 
 
+PLANNER_SOURCES = ("walls/*.py", "planner.py", "feasible.py", "physics.py", "policies.py")
+"""The planners' code: a kept wall planned by other code is planned again."""
+
+
+def planner_code_hash() -> str:
+    import hashlib
+    from pathlib import Path
+
+    import drystack
+
+    root = Path(drystack.__file__).parent
+    h = hashlib.sha256()
+    for pattern in PLANNER_SOURCES:
+        for path in sorted(root.glob(pattern)):
+            h.update(path.read_bytes())
+    return h.hexdigest()[:12]
+
+
 def settings_of(variant) -> dict:
     config = variant.settings()
     return config.to_json()
@@ -51,7 +69,12 @@ def plan_one(name: str, kind: str, count: int, seed: int, wall: Wall, workers: i
         stone_from_mesh(generate_mesh(kind, seed, i), f"{kind}-{i:03d}") for i in range(count)
     ]
     digest = settings_digest(
-        {"settings": settings_of(variant), "wall": wall.to_json(), "stones": stone_set_hash(stones)}
+        {
+            "settings": settings_of(variant),
+            "wall": wall.to_json(),
+            "stones": stone_set_hash(stones),
+            "code": planner_code_hash(),
+        }
     )
     folder = runs / name / f"{kind}{count}-seed{seed}-{digest}"
     done = folder / "result.json"
