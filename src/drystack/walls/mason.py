@@ -285,10 +285,9 @@ class MasonPlanner:
                 f"stand {cfg.verify_s:g} s rebuilt)"
             )
 
-    def _lay_course(self, course: int, retry: bool = False) -> bool:
-        """Lay ``course`` (again, with ``retry``: from its first attempt on with the random
-        costs), up to ``course_retries`` more times while it is short; leaves the best attempt
-        in place and says whether it is complete."""
+    def _lay_course(self, course: int) -> bool:
+        """Lay ``course``, and again with random costs up to ``course_retries`` more times
+        while it is short; leaves the best attempt in place and says whether it is complete."""
         cfg = self.config
         start = self._save()
         best: tuple[tuple, _Saved] | None = None
@@ -296,7 +295,7 @@ class MasonPlanner:
         for attempt in range(cfg.course_retries + 1):
             if attempt:
                 self._restore(start)
-            if attempt or retry:
+            if attempt:
                 self.bias = {
                     s.id: float(self.rng.normal(0.0, cfg.retry_bias_m)) for s in self.stones
                 }
