@@ -12,15 +12,17 @@ DEMO_WORKERS ?= 2
 
 setup: $(STAMP)
 
-$(STAMP): pyproject.toml constraints.txt scripts/system-deps.sh
+$(STAMP): pyproject.toml constraints.txt scripts/system-deps.sh scripts/vendor-three.sh
 	./scripts/system-deps.sh
+	./scripts/vendor-three.sh
 	test -x $(BIN)/python || $(PYTHON) -m venv $(VENV)
-	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[dev,perception,ray]'
+	$(BIN)/python -m pip install --quiet --disable-pip-version-check -c constraints.txt -e '.[dev,perception,ray,compas,rerun]'
 	touch $(STAMP)
 
 demo: $(STAMP)
 	$(BIN)/drystack wall --generate shale:24 --seed $(DEMO_SEED) --workers $(DEMO_WORKERS) --out $(DEMO_OUT)
 	$(BIN)/drystack verify $(DEMO_OUT)/plan.json
+	$(BIN)/drystack view $(DEMO_OUT)/plan.json --out $(DEMO_OUT)/wall.html
 	@echo "shake test (reported; its failure does not fail the demo):"
 	-@$(BIN)/drystack verify $(DEMO_OUT)/plan.json --shake-mm 2 --shake-hz 2 | tail -1
 

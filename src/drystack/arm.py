@@ -267,6 +267,7 @@ class Arm:
         aim: Pose,
         release_height_m: float,
         watch: dict[int, str],
+        program: PickAndPlace | None = None,
     ) -> ArmLog:
         """Pick ``stone`` (``body``, the real stone, CoM frame) from the pick-up area and put
         its frame at ``aim`` + ``release_height_m`` up; the arm then retreats.
@@ -274,35 +275,41 @@ class Arm:
         The stone waits in the pick-up area in the orientation of ``aim``; the hand's yaw puts
         the fingers across its narrowest horizontal extent, and the hand's pose relative to the
         stone stays the one it grasped with, so the carried stone arrives at ``aim``.
+
+        With ``program`` (a recorded :class:`PickAndPlace`, e.g. from a sequence file) the
+        stone waits at its ``pick`` pose and the hand goes through its poses as they are,
+        without correcting for where the grasp really held the stone.
         """
         cfg = self.config
         self.log = ArmLog()
         world = self.world
-        rot = aim.rotation
-        pts = rot.apply(stone.vertices)
-        across, width = _narrow_direction(pts[:, :2])
-        # the stone sits in its fixture with its lowest point 1 mm above the ground
-        pick = Pose.from_rotation([*self.pickup_xy, float(-pts[:, 2].min()) + 0.001], rot)
-        world.add_stone(stone, pick, static=True)
-        yaw = float(np.arctan2(across[1], across[0])) + np.pi / 2
-        down = Rotation.from_euler("z", yaw) * Rotation.from_euler("x", np.pi)
-        grasp_world = Pose.from_rotation(pick.p + [0, 0, cfg.grasp_above_com_m], down)
-        up = np.array([0.0, 0.0, cfg.approach_height_m + float(pts[:, 2].max())])
-        self.fingers(min(0.08, width + 2 * cfg.finger_clearance_m), watch, steps=30)
-        self.move(Pose.from_arrays(grasp_world.p + up, grasp_world.quat_xyzw), watch)
-        self.move(grasp_world, watch)
-        self.fingers(max(0.0, width - 0.004), watch, steps=60)
+        replay = program is not None
+        if program is None:
+            program = pick_and_place(stone, aim, self.pickup_xy, cfg, release_height_m)
+        world.add_stone(stone, program.pick, static=True)
+        self.fingers(program.open_width_m, watch, steps=30)
+        self.move(program.pick_approach, watch)
+        self.move(program.grasp, watch)
+        self.fingers(program.close_width_m, watch, steps=60)
         world.set_static(body, False)
         self.attach(body)
-        hand_in_stone = world.pose(body).inverse().multiply(self.hand_pose())
-        self.move(Pose.from_arrays(self.hand_pose().p + up, self.hand_pose().quat_xyzw), watch)
-        release = Pose.from_arrays(aim.p + [0.0, 0.0, release_height_m], aim.quat_xyzw)
-        hand_release = release.multiply(hand_in_stone)
-        self.move(Pose.from_arrays(hand_release.p + up, hand_release.quat_xyzw), watch)
-        self.log.stopped_early = self.move(hand_release, watch, stop_on_contact=True)
+        up = np.array([0.0, 0.0, program.lift_m])
+        if replay:
+            self.move(program.pick_approach, watch)
+            self.move(program.place_approach, watch)
+            self.log.stopped_early = self.move(program.place, watch, stop_on_contact=True)
+        else:
+            hand_in_stone = world.pose(body).inverse().multiply(self.hand_pose())
+            self.move(Pose.from_arrays(self.hand_pose().p + up, self.hand_pose().quat_xyzw), watch)
+            hand_release = program.stone_place.multiply(hand_in_stone)
+            self.move(Pose.from_arrays(hand_release.p + up, hand_release.quat_xyzw), watch)
+            self.log.stopped_early = self.move(hand_release, watch, stop_on_contact=True)
         self.detach()
-        self.fingers(min(0.08, width + 2 * cfg.finger_clearance_m), watch, steps=30)
-        self.move(Pose.from_arrays(self.hand_pose().p + up, self.hand_pose().quat_xyzw), watch)
+        self.fingers(program.open_width_m, watch, steps=30)
+        if replay:
+            self.move(program.retreat, watch)
+        else:
+            self.move(Pose.from_arrays(self.hand_pose().p + up, self.hand_pose().quat_xyzw), watch)
         return self.log
 
     def home(self, watch: dict[int, str]) -> None:
@@ -310,6 +317,64 @@ class Arm:
         self._targets = list(HOME_JOINTS_RAD)
         self._command()
         self._step(120, watch)
+
+
+@dataclass(frozen=True)
+class PickAndPlace:
+    """One placement as the arm's program: the stone's pose in the pick-up area and the hand's
+    poses (the grasp link's frame, fingers pointing down), m and ``quat_xyzw``, in the order
+    the hand goes through them: ``pick_approach`` above the grasp, ``grasp`` (the fingers
+    closing from ``open_width_m`` to ``close_width_m``), back up to ``pick_approach``,
+    ``place_approach`` above the release, ``place`` (the stone's frame at ``stone_place``, the
+    planned pose raised by the release height), ``retreat`` above it; each approach and the
+    retreat lie ``lift_m`` above the pose they lead to or leave."""
+
+    pick: Pose
+    grasp: Pose
+    open_width_m: float
+    close_width_m: float
+    pick_approach: Pose
+    stone_place: Pose
+    place_approach: Pose
+    place: Pose
+    retreat: Pose
+    lift_m: float
+
+
+def pick_and_place(
+    stone: Stone,
+    aim: Pose,
+    pickup_xy,
+    config: ArmConfig = ArmConfig(),
+    release_height_m: float = 0.0,
+) -> PickAndPlace:
+    """The top-down grasp and the hand's path that put ``stone``'s frame at ``aim`` (raised by
+    ``release_height_m``), the stone waiting at ``pickup_xy`` (2,) m in the orientation of
+    ``aim`` with its lowest point 1 mm above the ground (see the module's docstring). The hand
+    keeps its pose relative to the stone from the grasp to the release."""
+    rot = aim.rotation
+    pts = rot.apply(stone.vertices)
+    across, width = _narrow_direction(pts[:, :2])
+    # the stone sits in its fixture with its lowest point 1 mm above the ground
+    pick = Pose.from_rotation([*np.asarray(pickup_xy), float(-pts[:, 2].min()) + 0.001], rot)
+    yaw = float(np.arctan2(across[1], across[0])) + np.pi / 2
+    down = Rotation.from_euler("z", yaw) * Rotation.from_euler("x", np.pi)
+    grasp = Pose.from_rotation(pick.p + [0, 0, config.grasp_above_com_m], down)
+    up = np.array([0.0, 0.0, config.approach_height_m + float(pts[:, 2].max())])
+    release = Pose.from_arrays(aim.p + [0.0, 0.0, release_height_m], aim.quat_xyzw)
+    hand = release.multiply(pick.inverse().multiply(grasp))
+    return PickAndPlace(
+        pick=pick,
+        grasp=grasp,
+        open_width_m=min(0.08, width + 2 * config.finger_clearance_m),
+        close_width_m=max(0.0, width - 0.004),
+        pick_approach=Pose.from_arrays(grasp.p + up, grasp.quat_xyzw),
+        stone_place=release,
+        place_approach=Pose.from_arrays(hand.p + up, hand.quat_xyzw),
+        place=hand,
+        retreat=Pose.from_arrays(hand.p + up, hand.quat_xyzw),
+        lift_m=float(up[2]),
+    )
 
 
 def _narrow_direction(xy: np.ndarray) -> tuple[np.ndarray, float]:

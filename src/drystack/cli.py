@@ -235,8 +235,11 @@ def _plan_items(plan):
     return [Placed(plan.stones[s.stone], s.pose, s.course) for s in plan.steps]
 
 
-def write_outputs(plan, out: Path, name: str, gif: bool) -> dict[str, Path]:
-    """plan.json, <name>.png, <name>.glb (and <name>.gif) in ``out``."""
+def write_outputs(
+    plan, out: Path, name: str, gif: bool, record: str | None = None
+) -> dict[str, Path]:
+    """plan.json, <name>.png, <name>.glb (and <name>.gif) in ``out``; with ``record``, the
+    plan's placements as a Rerun recording at that path (:mod:`drystack.record`)."""
     from drystack.export import export_glb
     from drystack.plan import save_plan
     from drystack.render import render_gif, render_png
@@ -254,6 +257,10 @@ def write_outputs(plan, out: Path, name: str, gif: bool) -> dict[str, Path]:
         with progress_bar(f"drawing {name}.gif", 1) as update:
             paths["gif"] = render_gif(items, out / f"{name}.gif", name)
             update(1, 1)
+    if record:
+        from drystack.record import record_plan
+
+        paths["record"] = record_plan(plan, record)
     return paths
 
 
@@ -280,6 +287,10 @@ def cmd_wall(args) -> int:
             console.print(f"{v.name:8s} {v.line}", highlight=False, soft_wrap=True)
         return 0
     variant = wall_variant(args.variant)
+    if args.record:  # before planning: a missing optional package is said at once
+        from drystack.record import require_rerun
+
+        require_rerun()
     if not args.out:
         raise DrystackError("drystack wall needs --out DIR (the folder for the plan and pictures)")
     out = Path(args.out)
@@ -367,7 +378,7 @@ def cmd_wall(args) -> int:
             progress=lambda d, t, w: update(d, t),
             pool=pool,
         )
-    paths = write_outputs(plan, out, "wall", args.gif)
+    paths = write_outputs(plan, out, "wall", args.gif, args.record)
     m = plan.metrics
     table = Table(
         title=f"wall {wall.length_m:g} m x {wall.thickness_m:g} m, {wall.courses} courses, seed {args.seed}"
@@ -402,7 +413,7 @@ def cmd_wall(args) -> int:
 
 MASON_WALL_OPTIONS = frozenset(
     {"generate", "stones", "scale", "length", "thickness", "courses", "seed", "workers"}
-    | {"physics_hz", "friction_anchor", "gif", "out", "variant", "list_variants"}
+    | {"physics_hz", "friction_anchor", "gif", "out", "variant", "list_variants", "record"}
 )
 """The ``drystack wall`` options the mason planner takes; the others are the greedy planner's."""
 
@@ -452,7 +463,7 @@ def _mason_wall(args, out: Path) -> int:
         "max_displacement_m": report.max_displacement_m,
     }
     plan.metrics["height_m"] = plan.metrics["quality"]["height_m"]
-    paths = write_outputs(plan, out, "wall", args.gif)
+    paths = write_outputs(plan, out, "wall", args.gif, args.record)
     m, q = plan.metrics, plan.metrics["quality"]
     table = Table(
         title=f"wall {wall.length_m:g} m x {wall.thickness_m:g} m, {wall.courses} courses, seed {args.seed}"
@@ -1004,6 +1015,12 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
     wall.add_argument(
+        "--record",
+        metavar="RRD",
+        help="also write the planning run as a Rerun recording (the structure after each "
+        "placement, the chosen pose, the filter's set sizes); needs pip install 'drystack[rerun]'",
+    )
+    wall.add_argument(
         "--variant",
         default=DEFAULT_WALL_VARIANT,
         metavar="NAME",
@@ -1042,6 +1059,12 @@ def build_parser() -> argparse.ArgumentParser:
     from drystack.bench.execution import register as register_execution
 
     register_execution(sub, bench_sub)
+    from drystack.exports.commands import register as register_export
+
+    register_export(sub)
+    from drystack.view.commands import register as register_view
+
+    register_view(sub)
     return parser
 
 
@@ -1052,7 +1075,9 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args.func(args) or 0)
     except DrystackError as e:
-        err_console.print(f"[red]error:[/red] {e}", highlight=False, soft_wrap=True)
+        from rich.markup import escape  # a message may hold brackets: pip install 'drystack[x]'
+
+        err_console.print(f"[red]error:[/red] {escape(str(e))}", highlight=False, soft_wrap=True)
         return 2
     except KeyboardInterrupt:
         err_console.print("interrupted")

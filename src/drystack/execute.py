@@ -43,7 +43,7 @@ import json
 import math
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, fields
+from dataclasses import asdict, dataclass, field, fields, replace
 from pathlib import Path
 
 import numpy as np
@@ -777,6 +777,7 @@ def execute_trial(
     frames: list | None = None,
     arm=None,
     on_frame: Callable[[World], None] | None = None,
+    programs: list | None = None,
 ) -> TrialResult:
     """Execute ``plan`` once in a fresh world (see the module's docstring).
 
@@ -788,6 +789,8 @@ def execute_trial(
             pick-up area and places it (see :mod:`drystack.arm`); None: the stone is put at its
             release pose directly.
         on_frame: with ``arm``, called with the world every ``arm.frame_every_steps`` steps.
+        programs: with ``arm``, one recorded :class:`~drystack.arm.PickAndPlace` per step (a
+            sequence file's, :mod:`drystack.exports.sequence`) that the arm replays as it is.
     """
     t0 = time.perf_counter()
     rngs = trial_rngs(seed, trial)
@@ -852,12 +855,16 @@ def execute_trial(
             release = aim.multiply(offset)
             touched, depth = 0, 0.0
             if robot is not None:
+                program = None
+                if programs is not None:  # the real stone waits where the program has its model
+                    program = replace(programs[k], pick=programs[k].pick.multiply(offset))
                 log = robot.place(
                     stone,
                     body,
                     release,
                     errors.release_height_m,
                     {b: s.step.stone for b, s in zip(others, built)},
+                    program,
                 )
                 lift = 0.0
                 touched, depth = len(log.touched), log.max_penetration_m
@@ -1021,6 +1028,7 @@ def execute(
     plan_name: str = "plan",
     progress: Callable[[int, int], None] | None = None,
     arm=None,
+    programs: list | None = None,
 ) -> ExecutionReport:
     """Execute ``plan`` ``trials`` times (trial k draws its errors from (seed, k)).
 
@@ -1044,6 +1052,7 @@ def execute(
                 replan,
                 on_step=None if progress is None else (lambda d, n, b=done: progress(b + d, total)),
                 arm=arm,
+                programs=programs,
             )
         )
     kind = str((plan.target or {}).get("type", "wall"))

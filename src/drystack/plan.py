@@ -3,7 +3,8 @@
 A plan file is self-contained: it lists the stones (each mesh stored beside it in the stone's
 CoM frame, with mass, inertia and friction) and the steps (which stone, the pose of its CoM frame
 in the world, course and role, and the filter trace of the choice). Loading checks the format
-and every field, and reports the first problem in one line.
+and every field against the format's JSON Schema (:mod:`drystack.schema`), and reports the
+first problem in one line.
 """
 
 from __future__ import annotations
@@ -21,6 +22,7 @@ from drystack import __version__
 from drystack.errors import DrystackError
 from drystack.fileio import atomic_write_json, atomic_write_text, json_ready, sha256_bytes
 from drystack.geometry import Pose
+from drystack.schema import validate
 from drystack.stones import Stone, obj_text, stone_in_own_frame
 
 PLAN_FORMAT = "drystack.plan/1"
@@ -190,6 +192,7 @@ def load_plan(path: str | Path) -> Plan:
             f"{path}: plan format {fmt!r} is not supported by drystack {__version__} (expected {PLAN_FORMAT!r})"
         )
     where = str(path)
+    validate(data, PLAN_FORMAT, where)  # the schema names the first bad field
     if data.get("quaternion_order", "xyzw") != "xyzw":
         raise DrystackError(f"{where}: quaternion_order must be 'xyzw'")
     target = _need(data, "target", dict, where)

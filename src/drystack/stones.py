@@ -433,6 +433,9 @@ def _manifest_entries(folder: Path) -> list[dict]:
                 raise DrystackError(
                     f"{path}: stone '{sid}' has a bad '{key}' ({s[key]!r}); it must be a positive number"
                 )
+    from drystack.schema import validate
+
+    validate(data, MANIFEST_FORMAT, str(path))  # what the checks above do not name
     return stones
 
 

@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+from dataclasses import replace
 from pathlib import Path
 
 from drystack.argtypes import non_negative_float, positive_float, positive_int
@@ -209,16 +210,25 @@ def cmd_execute(args) -> int:
     from drystack.fileio import atomic_write_json, atomic_write_text, json_ready
     from drystack.plan import load_plan
 
-    plan = load_plan(args.plan)
     errors = errors_from(args)
     config = config_from(args)
+    sequence = replay_sequence(args)
+    plan = sequence.plan if sequence else load_plan(args.plan)
+    if sequence:  # the program is the robot's whole knowledge: no pose errors are drawn
+        errors = replace(
+            errors,
+            detection="none",
+            placement_translation_sd_m=0.0,
+            placement_rotation_sd_deg=0.0,
+            release_height_m=sequence.release_height_m,
+        )
     mode = "closed loop" if args.closed_loop else "open loop"
     total = args.trials * max(1, len(plan.steps))
     arm = None
     if args.arm:
         from drystack.arm import ArmConfig
 
-        arm = ArmConfig()
+        arm = sequence.arm if sequence else ArmConfig()
     with progress_bar(f"executing ({mode})", total) as update:
         report = execute(
             plan,
@@ -231,6 +241,7 @@ def cmd_execute(args) -> int:
             plan_name=str(args.plan),
             progress=update,
             arm=arm,
+            programs=sequence.programs if sequence else None,
         )
     command = " ".join(
         [
@@ -268,6 +279,25 @@ def cmd_execute(args) -> int:
     for p in paths:
         console.print(f"wrote {p}")
     return 0
+
+
+def replay_sequence(args):
+    """The sequence file ``drystack execute SEQUENCE --arm`` replays
+    (:mod:`drystack.exports.sequence`), or None for a plan file."""
+    from drystack.errors import DrystackError
+    from drystack.exports.sequence import is_sequence_file, load_sequence
+
+    if not is_sequence_file(args.plan):
+        return None
+    if not args.arm:
+        raise DrystackError(f"{args.plan}: a sequence file is replayed by the arm: add --arm")
+    if args.closed_loop:
+        raise DrystackError(
+            f"{args.plan}: a sequence is replayed as it is; --closed-loop re-plans (give it the plan)"
+        )
+    if args.gif:
+        raise DrystackError(f"{args.plan}: --gif draws a plan's execution (give it the plan)")
+    return load_sequence(args.plan)
 
 
 def first_trial(plan, errors, config, args, **drawing):
@@ -586,7 +616,12 @@ def register(subparsers, bench_subparsers) -> None:
             "checks each placement on the observed structure and re-plans it where it would fail."
         ),
     )
-    ex.add_argument("plan", metavar="PLAN", help="plan.json")
+    ex.add_argument(
+        "plan",
+        metavar="PLAN",
+        help="plan.json, or with --arm a sequence file (drystack export --format sequence), "
+        "whose pick, grasp and place poses the arm then replays as they are",
+    )
     ex.add_argument("--trials", type=positive_int, default=10)
     ex.add_argument("--seed", type=int, default=0)
     ex.add_argument(
