@@ -1,13 +1,15 @@
-"""drystack view (issue 44): one self-contained page, opened offline in headless Chromium; the
-screenshots at the first and the last placement differ and are not blank."""
+"""drystack view (issue 44): one self-contained page, opened offline in headless Chromium, which
+the test drives over the DevTools protocol (tests/cdp.py) as a user would: it drags the slider's
+thumb and presses keys on it; the screenshots at the first and the last placement differ and are
+not blank, and the information panel names each step's stone."""
 
 import io
 import shutil
-import subprocess
 from pathlib import Path
 
 import numpy as np
 import pytest
+from cdp import CDPError, Chromium
 from PIL import Image
 
 from drystack.cli import main
@@ -17,6 +19,15 @@ from drystack.plan import load_plan
 ROOT = Path(__file__).resolve().parents[1]
 DEMO_WALL = ROOT / "results/wall-variants-runs/mason/shale24-seed3-62b43ba79d/plan.json"
 SIZE = (900, 600)
+KEYS = {"Home": 36, "End": 35, "ArrowLeft": 37, "ArrowRight": 39}
+SHOWN = """(() => {
+  const cell = document.querySelector("#info tr td:nth-child(2)");
+  return { value: Number(document.getElementById("slider").value), status: document.getElementById("status").textContent,
+           hash: location.hash, stone: cell ? cell.textContent : null,
+           error: document.getElementById("error").textContent };
+})()"""
+"""What the page shows: the slider's value, the status line, the URL's fragment, the panel's
+first value (the step's stone) and any start-up error."""
 
 
 @pytest.fixture(scope="module")
@@ -33,31 +44,45 @@ def chromium() -> str:
     return path
 
 
-def screenshot(page: Path, fragment: str, tmp_path: Path) -> np.ndarray:
-    """The page at ``#fragment`` as Chromium renders it headless (WebGL in software), RGB."""
-    shot = tmp_path / f"{fragment.replace('=', '-')}.png"
-    subprocess.run(
-        [
-            chromium(),
-            "--headless=new",
-            "--no-sandbox",  # the tests run as root
-            "--disable-gpu",
-            "--use-angle=swiftshader",
-            "--enable-unsafe-swiftshader",
-            "--no-first-run",
-            "--disable-extensions",
-            "--hide-scrollbars",
-            f"--user-data-dir={tmp_path / 'profile'}",
-            f"--window-size={SIZE[0]},{SIZE[1]}",
-            "--virtual-time-budget=15000",  # lets the page unpack and draw before the shot
-            f"--screenshot={shot}",
-            f"{page.as_uri()}#{fragment}",
-        ],
-        check=True,
-        capture_output=True,
-        timeout=120,
+def rgb(png: bytes) -> np.ndarray:
+    return np.asarray(Image.open(io.BytesIO(png)).convert("RGB"), dtype=np.int16)
+
+
+def drag_thumb(browser: Chromium, frm: int, to: int, n: int) -> None:
+    """Press the mouse on the slider's thumb at value ``frm`` (of ``0..n``), drag it to ``to``
+    in a few moves (each one an "input" event and a render) and release it."""
+    left, width, y = browser.evaluate(
+        "(() => { const r = document.getElementById('slider').getBoundingClientRect(); return [r.left, r.width, r.top + r.height / 2]; })()"
     )
-    return np.asarray(Image.open(io.BytesIO(shot.read_bytes())).convert("RGB"), dtype=np.int16)
+    thumb = 16  # Chromium's default thumb, px: its centre runs from left + 8 to right - 8
+
+    def x(v: float) -> float:
+        return left + thumb / 2 + v / n * (width - thumb)
+
+    def mouse(kind: str, v: float, buttons: int) -> None:
+        browser.send(
+            "Input.dispatchMouseEvent",
+            type=kind,
+            x=x(v),
+            y=y,
+            button="left",
+            buttons=buttons,
+            clickCount=0 if kind == "mouseMoved" else 1,
+        )
+
+    mouse("mouseMoved", frm, 0)
+    mouse("mousePressed", frm, 1)
+    for k in range(1, 5):
+        mouse("mouseMoved", frm + (to - frm) * k / 4, 1)
+    mouse("mouseReleased", to, 0)
+
+
+def press(browser: Chromium, key: str) -> None:
+    """A key press on the focused element."""
+    for kind in ("keyDown", "keyUp"):
+        browser.send(
+            "Input.dispatchKeyEvent", type=kind, key=key, code=key, windowsVirtualKeyCode=KEYS[key]
+        )
 
 
 def test_the_page_is_self_contained_and_small(page):
@@ -67,10 +92,61 @@ def test_the_page_is_self_contained_and_small(page):
     assert "The MIT License" in text and "three.js authors" in text  # three's licence, kept
 
 
-def test_headless_chromium_draws_the_first_and_the_last_placement(page, tmp_path):
-    n = len(load_plan(DEMO_WALL).steps)
-    first = screenshot(page, "step=1", tmp_path)
-    last = screenshot(page, f"step={n}", tmp_path)
+def test_headless_chromium_draws_the_first_and_the_last_placement_as_the_slider_moves(
+    page, tmp_path
+):
+    stones = [step.stone for step in load_plan(DEMO_WALL).steps]
+    n = len(stones)
+    try:
+        with Chromium(chromium(), tmp_path / "profile", SIZE) as browser:
+            browser.send(
+                "Emulation.setDeviceMetricsOverride",
+                width=SIZE[0],
+                height=SIZE[1],
+                deviceScaleFactor=1,
+                mobile=False,
+            )
+            browser.send("Page.enable")
+            browser.send("Page.navigate", url=page.as_uri())
+            browser.wait_for(
+                "document.body?.dataset.ready === '1' || document.getElementById('error')?.textContent",
+                "the viewer to start",
+            )
+            shown = browser.evaluate(SHOWN)
+            assert not shown["error"], shown["error"]
+            # no fragment: the whole structure
+            assert (shown["value"], shown["stone"]) == (n, stones[-1])
+
+            drag_thumb(browser, n, 1, n)
+            shown = browser.evaluate(SHOWN)
+            assert shown == {
+                "value": 1,
+                "status": f"step 1 of {n}",
+                "hash": "#step=1",
+                "stone": stones[0],
+                "error": "",
+            }
+            first = rgb(browser.screenshot())
+
+            press(browser, "End")  # the slider kept the focus from the drag
+            shown = browser.evaluate(SHOWN)
+            assert (shown["value"], shown["hash"], shown["stone"]) == (n, f"#step={n}", stones[-1])
+            last = rgb(browser.screenshot())
+
+            press(browser, "Home")
+            assert browser.evaluate(SHOWN)["stone"] == "the bare ground: move the slider"
+            press(browser, "ArrowRight")  # one step, not two (the page's own key handler too)
+            assert browser.evaluate(SHOWN)["stone"] == stones[0]
+
+            # a link to a step still opens it
+            browser.send("Page.navigate", url=f"{page.as_uri()}#step=3")
+            shown = browser.wait_for(
+                f"document.getElementById('slider').value === '3' && {SHOWN}", "#step=3 to be shown"
+            )
+            assert (shown["value"], shown["stone"]) == (3, stones[2])
+    except CDPError as e:
+        pytest.fail(f"driving headless Chromium: {e}")
+
     assert first.shape == last.shape == (SIZE[1], SIZE[0], 3)
     # the 3-D view, right of and below the information panel, above the slider bar
     view = (slice(220, SIZE[1] - 80), slice(300, SIZE[0]))

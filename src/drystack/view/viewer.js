@@ -113,6 +113,7 @@ export async function start(data, THREE, { OrbitControls }) {
   document.getElementById("prev").addEventListener("click", () => show(Number(slider.value) - 1));
   document.getElementById("next").addEventListener("click", () => show(Number(slider.value) + 1));
   window.addEventListener("keydown", (e) => {
+    if (e.target === slider) return; // the focused slider steps itself (and fires "input")
     if (e.key === "ArrowLeft") show(Number(slider.value) - 1);
     if (e.key === "ArrowRight") show(Number(slider.value) + 1);
   });
