@@ -49,6 +49,23 @@ def test_bad_input_gives_one_line_error_and_status_2(tmp_path, capsys):
     assert main(["stones", "info", str(tmp_path), "--scale", "0.001"]) == 0
 
 
+@pytest.mark.parametrize(
+    "command",
+    [
+        ["wall", "--generate", "shale:24"],
+        ["tower", "--generate", "shale:10"],
+        ["stones", "generate", "--count", "3"],
+    ],
+)
+def test_out_at_an_existing_file_is_a_one_line_error_and_writes_nothing(tmp_path, capsys, command):
+    taken = tmp_path / "notes.txt"
+    taken.write_text("mine")
+    assert main([*command, "--out", str(taken)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err == f"error: --out {taken}: is a file, not a folder"
+    assert taken.read_text() == "mine" and sorted(tmp_path.iterdir()) == [taken]
+
+
 def test_feasible_command_reports_a_run(capsys):
     assert (
         main(

@@ -9,6 +9,7 @@ import trimesh
 from drystack.cli import main
 from drystack.errors import DrystackError
 from drystack.execute import (
+    SHALE_DETECTION_TRANSLATION_SD_M,
     ErrorModel,
     ExecutionConfig,
     ReplanConfig,
@@ -192,6 +193,17 @@ def test_perception_errors_from_benchmark_results(tmp_path):
         perception_errors(tmp_path / "none.json")
 
 
+def test_the_shipped_detection_errors_are_read_from_any_folder(tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)  # no results/ here
+    samples = perception_errors()
+    assert len(samples) >= 30  # the benchmark's 40 shale trials, less any it did not find
+    translation = np.array([t for t, _ in samples])
+    # the fitted s.d. of the committed constants (0.80 mm per axis) is these samples' own
+    assert np.sqrt(np.mean(translation**2)) == pytest.approx(
+        SHALE_DETECTION_TRANSLATION_SD_M, rel=0.1
+    )
+
+
 def test_execute_command_writes_json_and_markdown(tower_plan, tmp_path, capsys):
     path, _ = tower_plan
     out = tmp_path / "ex"
@@ -268,7 +280,11 @@ def test_replanning_measures_support_as_the_plan_was_planned():
     assert _support_config(planned) == config.support
     assert _support_config(Plan({}, {}, [], 0)).method == "contacts"  # a plan that says nothing
     foreign = Plan({}, {}, [], 0, parameters={"planner": {"support": {"method": "telepathy"}}})
-    assert _support_config(foreign).method == "contacts"
+    with pytest.raises(DrystackError, match=r"support\.method: 'telepathy' is not one of"):
+        _support_config(foreign)
+    unknown = Plan({}, {}, [], 0, parameters={"planner": {"support": {"gap": 0.001}}})
+    with pytest.raises(DrystackError, match="unknown field 'gap'"):
+        _support_config(unknown)
 
 
 def test_replanning_lays_stones_as_the_plan_was_planned():

@@ -90,6 +90,16 @@ def test_a_plan_that_does_not_validate_is_named_by_its_first_bad_field(tmp_path)
     assert "units.length: must be 'm', not 'mm'" in _error(path)
 
     data = json.loads(json.dumps(good))
+    data["steps"][1]["positon"] = [0.0, 0.0, 0.1]  # a misspelt field is not left aside
+    path.write_text(json.dumps(data))
+    assert "steps[1]: unknown field 'positon'" in _error(path)
+
+    data = json.loads(json.dumps(good))
+    data["plan_version"] = 2
+    path.write_text(json.dumps(data))
+    assert "(top level): unknown field 'plan_version'" in _error(path)
+
+    data = json.loads(json.dumps(good))
     del data["target"]
     path.write_text(json.dumps(data))
     assert "(top level): missing field 'target'" in _error(path)
@@ -102,5 +112,9 @@ def test_validate_names_nested_fields_of_a_stone_manifest(tmp_path):
     with pytest.raises(DrystackError) as e:
         load_stone_set(tmp_path)
     assert "stones.json: stones[0].id: has the wrong type (int" in str(e.value)
+    manifest["stones"][0] = {"mesh": "a.obj", "mass_kg": 0.3}  # the plan's name, not the manifest's
+    (tmp_path / "stones.json").write_text(json.dumps(manifest))
+    with pytest.raises(DrystackError, match=r"stones\[0\]: unknown field 'mass_kg'"):
+        load_stone_set(tmp_path)
     with pytest.raises(DrystackError, match=r"x\.json: stones: \[\] should be non-empty"):
         validate({"format": "drystack.stones/1", "stones": []}, "drystack.stones/1", "x.json")

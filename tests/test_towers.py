@@ -333,9 +333,13 @@ def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower
         {"friction_anchor": 1},
         {"friction_anchor": "yes"},
     )
-    for physics in odd:  # each odd value falls back to the default, never an error
-        assert planned_physics(recorded(**physics)) == PhysicsConfig()
-    for foreign in ({}, {"planner": "x"}, {"planner": {"physics": [1]}}):
+    for physics in odd + ({"time_step": 0.004},):  # an odd value is an error naming its field
+        field = next(iter(physics))
+        with pytest.raises(DrystackError, match=rf"parameters\.planner\.physics.*{field}"):
+            planned_physics(recorded(**physics))
+    with pytest.raises(DrystackError, match="is not an object"):
+        planned_physics(replace(short_tower, parameters={"planner": {"physics": [1]}}))
+    for foreign in ({}, {"planner": "x"}, {"planner": {}}):  # records no physics: the defaults
         assert planned_physics(replace(short_tower, parameters=foreign)) == PhysicsConfig()
 
 

@@ -1,14 +1,18 @@
 """``drystack tower`` and ``drystack bench towers`` end to end, at the smallest size."""
 
 import json
+from pathlib import Path
 
+import pytest
+
+import drystack
 from drystack.cli import main
 
 SMALL = ["--generate", "shale:4", "--max-stones", "2", "--orientations", "2", "--max-trials", "2"]
 
 
 def test_tower_command_plans_draws_and_verifies(tmp_path, monkeypatch, capsys):
-    monkeypatch.chdir(tmp_path)  # no results/weighted_weights.json here: unit weights, warned
+    monkeypatch.chdir(tmp_path)  # no results/ here: the weights are the package's own
     out = tmp_path / "t"
     assert main(["tower", "--method", "weighted", *SMALL, "--seed", "1", "--out", str(out)]) == 0
     for name in ("plan.json", "tower.png", "tower.glb"):
@@ -17,7 +21,12 @@ def test_tower_command_plans_draws_and_verifies(tmp_path, monkeypatch, capsys):
     assert plan["target"]["type"] == "tower" and plan["parameters"]["policy"] == "weighted"
     assert 1 <= len(plan["steps"]) <= 2
     captured = capsys.readouterr()
-    assert "rebuilt from plan.json it" in captured.out and "unit weights" in captured.err
+    assert "rebuilt from plan.json it" in captured.out and "unit weights" not in captured.err
+    shipped = json.loads(
+        (Path(drystack.__file__).parent / "data/weighted_weights.json").read_text()
+    )
+    recorded = sorted(plan["parameters"]["cost_weights"].values())
+    assert recorded == pytest.approx(sorted(shipped["weights"].values()))
 
 
 def test_bench_towers_writes_csv_table_and_figure_and_resumes(tmp_path, capsys):

@@ -112,9 +112,19 @@ def _show_warning(message, category, filename, lineno, file=None, line=None):
 # drystack stones ...
 
 
+def out_folder(value: str) -> Path:
+    """``--out``'s folder (made later, where the command writes); a one-line error where a file
+    stands at that path."""
+    out = Path(value)
+    if out.exists() and not out.is_dir():
+        raise DrystackError(f"--out {out}: is a file, not a folder")
+    return out
+
+
 def cmd_stones_generate(args) -> int:
     from drystack.stonegen import write_stone_set
 
+    out_folder(args.out)
     with progress_bar(f"generating {args.count} {args.kind} stones", args.count) as update:
         out = write_stone_set(
             args.out, args.kind, args.count, args.seed, friction=args.friction, progress=update
@@ -293,9 +303,7 @@ def cmd_wall(args) -> int:
         require_rerun()
     if not args.out:
         raise DrystackError("drystack wall needs --out DIR (the folder for the plan and pictures)")
-    out = Path(args.out)
-    if out.exists() and not out.is_dir():
-        raise DrystackError(f"--out {out}: is a file, not a folder")
+    out = out_folder(args.out)
     if variant.planner == "mason":
         _refuse_greedy_options(args)
         return _mason_wall(args, out)

@@ -50,6 +50,7 @@ import numpy as np
 import trimesh
 from scipy.spatial.transform import Rotation
 
+from drystack.data import data_file
 from drystack.errors import DrystackError
 from drystack.feasible import (
     FeasibleConfig,
@@ -63,16 +64,17 @@ from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, TowerFilter, WallFilter
+from drystack.records import config_from_record
 from drystack.stones import Stone
-from drystack.support import SupportConfig
+from drystack.support import SUPPORT_METHODS, SUPPORT_SURFACES, SupportConfig
 from drystack.targets import PlacedStone, Tower, Wall
 
 OUTCOMES = ("success", "poor_placement", "collapse", "set_aside")
 EXECUTION_FORMAT = "drystack.execution/1"
-PERCEPTION_RESULTS = Path("results/perception.json")
+PERCEPTION_RESULTS = data_file("perception.json")
 
 # Per-axis standard deviations of the pose detection error, fitted (maximum likelihood, zero
-# mean) to the 40 shale trials of results/perception.json (`python benchmarks/perception.py
+# mean) to the 40 shale trials of drystack/data/perception.json (`python benchmarks/perception.py
 # --trials 40`): 0.80 mm and 0.16 deg per axis, i.e. medians of 1.22 mm and 0.23 deg.
 SHALE_DETECTION_TRANSLATION_SD_M = 0.00080
 SHALE_DETECTION_ROTATION_SD_DEG = 0.16
@@ -142,7 +144,8 @@ class ErrorModel:
 
 def perception_errors(path: str | Path = PERCEPTION_RESULTS, kind: str | None = "shale") -> tuple:
     """The stone-frame pose errors ``E = T^-1 D`` of a perception benchmark's trials
-    (``results/perception.json``): ``((t (3,), rotvec (3,)), ...)`` in m and rad.
+    (by default the shipped ``drystack/data/perception.json``): ``((t (3,), rotvec (3,)), ...)``
+    in m and rad.
 
     Raises:
         DrystackError: the file is missing, not a perception results file, or has no trials of
@@ -513,13 +516,24 @@ def _feasible_config(plan: Plan) -> FeasibleConfig:
 
 
 def _support_config(plan: Plan) -> SupportConfig:
-    """The plan's own support-polygon settings (from its parameters), else the defaults."""
-    stored = plan.parameters.get("planner", {}).get("support", {}) if plan.parameters else {}
-    known = {f.name for f in fields(SupportConfig)}
-    try:
-        return SupportConfig(**{k: v for k, v in (stored or {}).items() if k in known})
-    except (TypeError, ValueError):
+    """The plan's own support-polygon settings (``parameters.planner.support``), else the
+    defaults.
+
+    Raises:
+        DrystackError: the recorded settings name an unknown field, a method or surface
+            drystack does not have, or a value not of its field's type (one line, naming it).
+    """
+    planner = plan.parameters.get("planner") if isinstance(plan.parameters, dict) else None
+    if not isinstance(planner, dict) or "support" not in planner:
         return SupportConfig()
+    return config_from_record(
+        SupportConfig,
+        planner["support"],
+        "parameters.planner.support",
+        positive=("gap_m", "candidate_faces"),
+        non_negative=("face_samples",),
+        choices={"method": SUPPORT_METHODS, "surface": SUPPORT_SURFACES},
+    )
 
 
 def target_of(plan: Plan) -> Wall | Tower | None:

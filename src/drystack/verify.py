@@ -10,7 +10,6 @@ moved beyond the tolerance relative to the base.
 
 from __future__ import annotations
 
-import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
@@ -18,6 +17,7 @@ import numpy as np
 from drystack.geometry import rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan
+from drystack.records import config_from_record
 
 
 @dataclass(frozen=True)
@@ -107,34 +107,24 @@ def _displacements(world: World, plan: Plan, bodies: dict[str, int]) -> list[Sto
 
 def planned_physics(plan: Plan) -> PhysicsConfig:
     """The engine settings ``plan`` was planned with, as its parameters record them
-    (``parameters.planner.physics``); the defaults where it records none, or for a setting it
-    does not know."""
+    (``parameters.planner.physics``); the defaults where it records none.
+
+    Raises:
+        DrystackError: the recorded settings are not an object, name an unknown field, or hold
+            a value not of its field's type (a timestep, iteration count or gravity that is not
+            positive, a friction or restitution below 0), in one line that names the field.
+    """
     parameters = plan.parameters if isinstance(plan.parameters, dict) else {}
     planner = parameters.get("planner")
-    recorded = planner.get("physics") if isinstance(planner, dict) else None
-    if not isinstance(recorded, dict):
+    if not isinstance(planner, dict) or "physics" not in planner:
         return PhysicsConfig()
-    defaults = asdict(PhysicsConfig())
-    known = {}
-    for k, v in recorded.items():
-        if k not in defaults:
-            continue
-        if isinstance(defaults[k], bool):
-            if isinstance(v, bool):
-                known[k] = v
-            continue
-        if isinstance(v, bool) or not isinstance(v, (int, float)):
-            continue
-        try:
-            value = type(defaults[k])(v)
-        except (OverflowError, ValueError):  # NaN or infinite
-            continue
-        if not math.isfinite(value):
-            continue
-        if k in ("timestep_s", "solver_iterations") and value <= 0:
-            continue  # a world that never steps would pass any plan
-        known[k] = value
-    return PhysicsConfig(**known)
+    return config_from_record(
+        PhysicsConfig,
+        planner["physics"],
+        "parameters.planner.physics",
+        positive=("timestep_s", "gravity_m_s2", "solver_iterations"),
+        non_negative=("ground_friction", "restitution", "rolling_friction", "spinning_friction"),
+    )
 
 
 def verify(

@@ -6,11 +6,13 @@ import argparse
 from pathlib import Path
 
 from drystack.argtypes import non_negative_float, positive_float, positive_int
+from drystack.data import data_file
 
 # drystack.cli imports this module while it builds its parser, so everything of drystack's
-# (cli included) is imported inside the command functions; only the light argtypes is not.
+# (cli included) is imported inside the command functions; only the light argtypes and data
+# are not.
 
-DEFAULT_WEIGHTS = Path("results/weighted_weights.json")
+DEFAULT_WEIGHTS = data_file("weighted_weights.json")
 
 
 def _methods(spec: str) -> list[str]:
@@ -62,26 +64,13 @@ def _tower_setup(args):
 
 
 def _weights_for(args, needed: bool):
-    """The weighted cost's weights: from --weights, or the committed results, or the unit
-    weights (with a warning) when there are none."""
-    import warnings
-
+    """The weighted cost's weights: from --weights, else the shipped tuned weights
+    (``drystack/data/weighted_weights.json``)."""
     from drystack.bench.towers import load_weights
-    from drystack.errors import DrystackWarning
-    from drystack.policies import unit_weights
 
     if not needed:
         return None
-    if args.weights:
-        return load_weights(Path(args.weights))
-    if DEFAULT_WEIGHTS.exists():
-        return load_weights(DEFAULT_WEIGHTS)
-    warnings.warn(
-        "no tuned weights (--weights FILE, or results/weighted_weights.json): using unit weights",
-        DrystackWarning,
-        stacklevel=2,
-    )
-    return unit_weights()
+    return load_weights(Path(args.weights) if args.weights else DEFAULT_WEIGHTS)
 
 
 # ---------------------------------------------------------------------------------------------
@@ -96,6 +85,7 @@ def cmd_tower(args) -> int:
         candidate_pool,
         console,
         load_stones,
+        out_folder,
         progress_bar,
         write_outputs,
     )
@@ -104,7 +94,7 @@ def cmd_tower(args) -> int:
     from drystack.towers import method_config, plan_tower
     from drystack.verify import verify
 
-    out = Path(args.out)
+    out = out_folder(args.out)
     tower, config = _tower_setup(args)
     config = method_config(args.method, config)
     weights = _weights_for(args, args.method == "weighted")
@@ -648,7 +638,8 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
         p.add_argument(
             "--weights",
             metavar="FILE",
-            help="tuned weights of the weighted cost (weighted_weights.json)",
+            help="tuned weights of the weighted cost (a weighted_weights.json; default: the "
+            "shipped ones)",
         )
 
 

@@ -55,8 +55,9 @@ def add_error_options(p: argparse.ArgumentParser) -> None:
     g.add_argument(
         "--perception-results",
         metavar="FILE",
-        default="results/perception.json",
-        help="empirical detection: the perception benchmark's results (default results/perception.json)",
+        default=None,
+        help="empirical detection: a perception benchmark's results (default: the shipped "
+        "drystack/data/perception.json)",
     )
     g.add_argument(
         "--placement-mm",
@@ -150,7 +151,11 @@ def errors_from(args):
         return ErrorModel.zero()
     samples = ()
     if args.detection == "empirical":
-        samples = perception_errors(args.perception_results)
+        samples = (
+            perception_errors(args.perception_results)
+            if args.perception_results
+            else perception_errors()
+        )
     try:
         return ErrorModel(
             detection=args.detection,
@@ -183,7 +188,7 @@ def _error_flags(args) -> list[str]:
             f"--detection-mm {args.detection_mm:g}",
             f"--detection-deg {args.detection_deg:g}",
         ]
-    elif args.detection == "empirical":
+    elif args.detection == "empirical" and args.perception_results:
         flags.append(f"--perception-results {args.perception_results}")
     flags += [
         f"--placement-mm {args.placement_mm:g}",

@@ -71,6 +71,10 @@ def _describe(error) -> str:
     if error.validator == "required":
         missing = [k for k in error.validator_value if k not in error.instance]
         return f"missing field '{missing[0]}'" if missing else error.message
+    if error.validator == "additionalProperties":
+        known = error.schema.get("properties", {})
+        unknown = [k for k in error.instance if k not in known]
+        return f"unknown field {unknown[0]!r}" if unknown else error.message
     if error.validator == "const":
         return f"must be {error.validator_value!r}, not {error.instance!r}"
     if error.validator == "type":
