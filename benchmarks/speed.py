@@ -1,7 +1,7 @@
 """Speed benchmark (issue 7): Algorithm 1's candidates per second and acceptance on wall-like
 structures of K placed stones, full against local dynamics on the very same candidates (with
-how often they agree), for the paper's uniform orientations, the planner's flat ones, the
-resting-orientation sampler and flat ones screened for support; then whole walls,
+how often they agree), for the paper's uniform orientations, the planner's flat ones and the
+resting-orientation sampler; then whole walls,
 paper-faithful settings against fast ones, timed in the same run.
 
 The structures of every K share their middle, where the candidates are released (two courses
@@ -85,29 +85,20 @@ def structures(structure_stones, candidates, ks, seed: int) -> dict:
         return build_columns(world, structure_stones, ks, seed)
 
 
-SAMPLERS = {
-    # label: (orientation sampler, screen factor)
-    "uniform": ("uniform", 1),
-    "flat": ("flat", 1),
-    "resting": ("resting", 1),
-    "flat, screened x4": ("flat", 4),
-    "flat, screened x8": ("flat", 8),
-}
-"""The orientation samplers compared; a screened one draws that many times the orientations
-and releases those that promise the best support (``FeasibleConfig.screen_factor``)."""
+SAMPLERS = ("uniform", "flat", "resting")
+"""The orientation samplers compared (the rows screened for support, ``screen_factor``, were
+retired in issue 43; they are in git tag ``lab-2026-12``)."""
 
 
 def candidate_runs(snapshot: Snapshot, stones: dict, candidates, k, sampler, dynamics, n, seed):
     """Algorithm 1 for the ``candidates`` stones over the middle of the top of a structure
     (of :func:`structures`); the same structure and candidates for every ``dynamics``."""
-    orientations, screen = SAMPLERS[sampler]
     with World.from_snapshot(snapshot, stones) as world:
         config = FeasibleConfig(
             grid_step_m=0.02,
             orientations_per_position=max(1, n // (4 * len(candidates))),
-            sampler=orientations,
+            sampler=sampler,
             dynamics=dynamics,
-            screen_factor=screen,
         )
         region = Region(-0.03, 0.03, 0.0, 0.0)
         runs = []
@@ -266,22 +257,10 @@ SETTINGS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, headers": lambda base: _fast(
         base, **EXIT_1X, **HEADERS
     ),
-    # ... exit 1x, and a middle stone below the top course kept only in poses whose top lies
-    # no more than 10 mm below the course's line (PLANNER_FIELDS): of the exit-1x walls'
-    # third-course middles half lay 16 mm or more below their corners' tops, and the top
-    # course's stones fell into those dips and off the wall.
-    "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": _exit_1x,
     # ... give up after 5 empty, and the first course laid as headers (PLANNER_FIELDS): a
     # footing of stones across the wall, the courses above laid along it as before
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers": _exit_1x,
-    # ... give up after 5 empty, and the corner stones laid as quoins (PLANNER_FIELDS): across
-    # the wall in the first and third courses, along it in the second and fourth, so that the
-    # joint after a corner does not fall over the one below
-    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, quoins": _exit_1x,
-    # ... and on the footing of headers
-    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
-    "first course headers, quoins": _exit_1x,
     # ... give up after 5 empty, with the candidates settled on a frozen structure (no placed
     # stone simulated; FeasibleConfig.dynamics): the commit checks, which stand the whole
     # structure dynamic, judge whether it bears the chosen stone
@@ -308,15 +287,8 @@ PLANNER_FIELDS = {
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty": {
         "max_empty_trials": 5
     },
-    "fast, 3 per position, hull heights, no hold, exit 1x, dip 10 mm": {"max_dip_m": 0.01},
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
     "first course headers": {"max_empty_trials": 5, "header_courses": (0,)},
-    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, quoins": {
-        "max_empty_trials": 5,
-        "quoins": True,
-    },
-    "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, "
-    "first course headers, quoins": {"max_empty_trials": 5, "header_courses": (0,), "quoins": True},
     "fast, 3 per position, hull heights, no hold, exit 1x, give up after 5 empty, frozen": {
         "max_empty_trials": 5
     },

@@ -7,56 +7,36 @@ Prints a Markdown table; writes results/wall.json and results/wall.md. Resumable
 in results/wall-runs/ are not planned again.
 
     python benchmarks/wall.py [--walls 5] [--stones 24] [--first-seed 1 | --seeds 1,4] [--shake-mm 2 --shake-hz 2]
-                              [--load-test W] [--support contacts|geometric] [--bed-probes N]
-                              [--plan-drift MM] [--max-trials N] [--level on|off]
-                              [--fresh-stand S] [--joints tight|loose] [--inward through|side]
-                              [--centre-on-bed on|off] [--fit-spans on|off] [--min-bed CM2]
-                              [--rebuilt-stand S] [--orientations N] [--yaw-spread DEG] [--yaw DEG]
-                              [--course-retries N] [--max-tilt DEG] [--screen F]
-                              [--tilt-test DEG] [--reserve-top K] [--reseat on|off]
-                              [--min-gap CM] [--bond MM] [--bond-spans MM] [--bond-corners MM] [--quoins on|off]
-                              [--dynamics full|local|frozen]
+                              [--support contacts|geometric] [--plan-drift MM] [--max-trials N]
+                              [--level on|off] [--fresh-stand S] [--joints tight|loose]
+                              [--orientations N] [--yaw-spread DEG] [--yaw DEG] [--tilt-test DEG]
+                              [--reseat on|off] [--min-gap CM] [--dynamics full|local|frozen]
+                              [--anchors on|off]
 
 A stone count other than 24 (``--stones N``) names the result ``...-stonesN``.
 
-With ``--load-test W`` the planner's load test is on (``PlannerConfig.load_test_weights``); with
-``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of the
-geometric support patch (the default); with ``--bed-probes N`` the planner's bed check is on
-(``PlannerConfig.bed_probes``); ``--plan-drift MM`` sets the drift check's limit (0: off),
-``--max-trials N`` the stones tried per placement, ``--level off`` lays courses of random stones
-and poses (the paper) instead of to a line, ``--fresh-stand S`` sets the fresh-world stand
+With ``--support contacts`` Filters 2-3 use the engine's contact points (the paper) instead of
+the geometric support patch (the default); ``--plan-drift MM`` sets the drift check's limit (0:
+off), ``--max-trials N`` the stones tried per placement, ``--level off`` lays courses of random
+stones and poses (the paper) instead of to a line, ``--fresh-stand S`` sets the fresh-world stand
 check's seconds (0: off), ``--joints loose`` releases stones by their CoM over a band (the
-paper) instead of laying them tight (``Wall.joint_m``), ``--inward through`` reads Filter 1's
-inward slope for through-stones as level across the wall, instead of by the side of the
-mid-plane a stone's CoM lies on (``Wall.through_fraction``), ``--centre-on-bed on`` releases the stones of upper courses
-over the middle of the bed below rather than the wall's axis (``PlannerConfig.centre_on_bed``),
-``--fit-spans on`` turns the stones laid tight to fit their gaps (``Wall.fit_spans``),
-``--min-bed CM2`` asks each stone above the first course and below the top one for a bed of
-that many cm^2 for the next course (``PlannerConfig.min_bed_m2``; 0: off), ``--rebuilt-stand S`` keeps a placement only if
-the plan so far stands S seconds rebuilt from its poses (``PlannerConfig.rebuilt_stand_s``; 0: off),
-``--orientations N`` releases N orientations per position (``FeasibleConfig.orientations_per_position``),
-``--yaw-spread DEG`` turns each stone's longest axis to within DEG of the wall's (stretchers;
-``FeasibleConfig.flat_yaw_spread_deg``, 180: any yaw), or of ``--yaw DEG`` from it (90:
-headers, across the wall; ``FeasibleConfig.flat_yaw_deg``), ``--course-retries N`` lets the planner go
-back a course up to N times when a course is left short (``PlannerConfig.course_retries``),
-``--max-tilt DEG`` keeps below the top course only poses whose thinnest extent is within DEG of
-vertical (``PlannerConfig.max_bed_tilt_deg``), ``--screen F`` draws F times the orientations
-and releases those that promise the best support (``FeasibleConfig.screen_factor``),
-``--tilt-test DEG`` sets the commit check's base tilt (``PlannerConfig.tilt_test_deg``; 0: off),
-``--reserve-top K`` keeps K broad flat stones for the top course (``PlannerConfig.reserve_top_stones``),
-``--reseat on`` puts the placed stones back at their plan poses after each commit
-(``PlannerConfig.reseat``), ``--min-gap CM`` sets the smallest gap a course fills
-(``Wall.min_gap_m``), ``--bond MM`` prefers poses that break joint with the course below by MM
-(``Wall.bond_m``), ``--bond-spans MM`` releases a stone laid from a side only turned so that its
-far end breaks joint by MM (``Wall.bond_spans_m``), ``--bond-corners MM`` does so for the corner
-stones only, drawn from the stones that can (``Wall.bond_corners_m``), ``--quoins on`` lays the corner stones across and along the wall course by
-course (``PlannerConfig.quoins``), ``--dynamics frozen`` settles the candidates on a static
-structure, the commit checks standing it dynamic (``FeasibleConfig.dynamics``), ``--anchors on``
-plans in an engine whose contacts keep their friction anchors (``PhysicsConfig.friction_anchor``;
-every wall is verified and shaken at the engine settings it was planned with). Their results
-are written to results/wall-load-test.*, results/wall-reseat.*, results/wall-bed12.*,
-results/wall-contacts.*, results/wall-bed12-contacts.*, results/wall-drift0.*,
-results/wall-trials16.*, results/wall-unlevelled.*, results/wall-frozen.* and so on. Each set of
+paper) instead of laying them tight (``Wall.joint_m``), ``--orientations N`` releases N
+orientations per position (``FeasibleConfig.orientations_per_position``), ``--yaw-spread DEG``
+turns each stone's longest axis to within DEG of the wall's (stretchers;
+``FeasibleConfig.flat_yaw_spread_deg``, 180: any yaw), or of ``--yaw DEG`` from it (90: headers,
+across the wall; ``FeasibleConfig.flat_yaw_deg``), ``--tilt-test DEG`` sets the commit check's
+base tilt (``PlannerConfig.tilt_test_deg``; 0: off), ``--reseat on`` puts the placed stones back
+at their plan poses after each commit (``PlannerConfig.reseat``), ``--min-gap CM`` sets the
+smallest gap a course fills (``Wall.min_gap_m``), ``--dynamics frozen`` settles the candidates
+on a static structure, the commit checks standing it dynamic (``FeasibleConfig.dynamics``),
+``--anchors on`` plans in an engine whose contacts keep their friction anchors
+(``PhysicsConfig.friction_anchor``; every wall is verified and shaken at the engine settings it
+was planned with). Their results are written to results/wall-reseat.*, results/wall-contacts.*,
+results/wall-drift0.*, results/wall-trials16.*, results/wall-unlevelled.*, results/wall-frozen.*
+and so on. The options retired in issue 43 (the load test, bed probes, ``--inward``,
+``--centre-on-bed``, ``--fit-spans``, ``--min-bed``, ``--rebuilt-stand``, ``--course-retries``,
+``--max-tilt``, ``--screen``, ``--reserve-top``, ``--bond*``, ``--quoins``) and the results
+they wrote are in git tag ``lab-2026-12``. Each set of
 settings keeps its walls in its own folder of results/wall-runs/, named by a hash of the planner
 settings, the wall, the stone count and the shake, so that a changed default is never answered
 from walls planned under the old one. The stones are planned as the plan file has them
@@ -74,7 +54,7 @@ from dataclasses import replace
 import numpy as np
 from common import RESULTS, broken, joint_offsets, print_table, settings_digest, write_result
 
-from drystack.argtypes import non_negative_float, non_negative_int, positive_float, positive_int
+from drystack.argtypes import non_negative_float, positive_float, positive_int
 from drystack.bench.towers import stone_set_hash
 from drystack.feasible import DYNAMICS
 from drystack.fileio import atomic_write_json
@@ -88,88 +68,41 @@ from drystack.verify import planned_physics, shake, verify
 
 
 def settings(
-    load: float,
-    support: str | None,
-    bed_probes: int = 0,
+    support: str | None = None,
     drift_mm: float | None = None,
     max_trials: int | None = None,
     level: bool | None = None,
     fresh_s: float | None = None,
     tight: bool | None = None,
-    through: bool | None = None,
-    centre_on_bed: bool | None = None,
-    fit_spans: bool | None = None,
-    min_bed_cm2: float | None = None,
-    rebuilt_s: float | None = None,
     orientations: int | None = None,
     yaw_spread: float | None = None,
     yaw: float | None = None,
-    course_retries: int | None = None,
-    max_tilt: float | None = None,
-    screen: int | None = None,
     tilt_test: float | None = None,
-    reserve_top: int | None = None,
     reseat: bool | None = None,
     min_gap_cm: float | None = None,
-    bond_mm: float | None = None,
-    bond_spans_mm: float | None = None,
-    bond_corners_mm: float | None = None,
-    quoins: bool | None = None,
     dynamics: str | None = None,
     anchors: bool | None = None,
 ) -> tuple[str, PlannerConfig, Wall]:
     """The name of the result, the planner settings and the wall for these options
     (``drift_mm``: the drift check's limit, 0 off, None the default)."""
-    config = PlannerConfig(load_test_weights=load, bed_probes=bed_probes)
-    name = "wall-load-test" if load else "wall"
+    config = PlannerConfig()
+    name = "wall"
     wall = Wall()
     if tight is not None and tight != (wall.joint_m is not None):
         wall = replace(wall, joint_m=Wall.joint_m if tight else None)
         name += "-tight" if tight else "-loose"
-    if through is not None and through != (wall.through_fraction is not None):
-        wall = replace(wall, through_fraction=Wall.through_fraction if through else None)
-        name += "-through" if through else "-side"
     wall, name = _override(
         wall, name, "min_gap_m", None if min_gap_cm is None else min_gap_cm / 100, "-mingap{:g}"
     )
-    for field, mm, suffix in (
-        ("bond_m", bond_mm, "-bond{:g}"),
-        ("bond_spans_m", bond_spans_mm, "-bondspans{:g}"),
-        ("bond_corners_m", bond_corners_mm, "-bondcorners{:g}"),
-    ):
-        wall, name = _override(wall, name, field, None if mm is None else mm / 1000, suffix)
-    if fit_spans is not None and fit_spans != wall.fit_spans:
-        wall = replace(wall, fit_spans=fit_spans)
-        name += "-spans" if fit_spans else "-anyspan"
-    if centre_on_bed is not None:
-        config, name = _override(
-            config,
-            name,
-            "centre_on_bed",
-            centre_on_bed,
-            "-bedcentred" if centre_on_bed else "-axis",
-        )
-    min_bed_m2 = None if min_bed_cm2 is None else (min_bed_cm2 / 1e4 or None)
-    if min_bed_cm2 is not None and min_bed_m2 != config.min_bed_m2:
-        config = replace(config, min_bed_m2=min_bed_m2)
-        name += f"-minbed{min_bed_cm2:g}"
-    config, name = _override(config, name, "rebuilt_stand_s", rebuilt_s, "-rebuilt{:g}")
     feasible, name = _override(
         config.feasible, name, "orientations_per_position", orientations, "-orient{}"
     )
     feasible, name = _override(feasible, name, "flat_yaw_spread_deg", yaw_spread, "-yaw{:g}")
     feasible, name = _override(feasible, name, "flat_yaw_deg", yaw, "-yawto{:g}")
-    feasible, name = _override(feasible, name, "screen_factor", screen, "-screen{}")
     feasible, name = _override(feasible, name, "dynamics", dynamics, "-{}")
     config = replace(config, feasible=feasible)
-    config, name = _override(config, name, "course_retries", course_retries, "-retries{}")
-    config, name = _override(config, name, "max_bed_tilt_deg", max_tilt, "-tilt{:g}")
     config, name = _override(config, name, "tilt_test_deg", tilt_test, "-tilttest{:g}")
-    config, name = _override(config, name, "reserve_top_stones", reserve_top, "-reserve{}")
     config, name = _override(config, name, "reseat", reseat, "-reseat" if reseat else "-unreseated")
-    config, name = _override(config, name, "quoins", quoins, "-quoins" if quoins else "-noquoins")
-    if bed_probes:
-        name += f"-bed{bed_probes}"
     if drift_mm is not None:
         config = replace(config, plan_drift_m=drift_mm / 1000 if drift_mm > 0 else None)
         name += f"-drift{drift_mm:g}"
@@ -269,66 +202,40 @@ def main() -> None:
     )
     ap.add_argument("--shake-mm", type=float, default=2.0)
     ap.add_argument("--shake-hz", type=float, default=2.0)
-    ap.add_argument("--load-test", type=float, default=0.0, metavar="W")
     ap.add_argument("--support", choices=("contacts", "geometric"), default=None)
-    ap.add_argument("--bed-probes", type=non_negative_int, default=0, metavar="N")
     ap.add_argument("--plan-drift", type=non_negative_float, default=None, metavar="MM")
     ap.add_argument("--max-trials", type=positive_int, default=None, metavar="N")
     ap.add_argument("--level", choices=("on", "off"), default=None)
     ap.add_argument("--fresh-stand", type=non_negative_float, default=None, metavar="S")
     ap.add_argument("--joints", choices=("tight", "loose"), default=None)
-    ap.add_argument("--inward", choices=("through", "side"), default=None)
-    ap.add_argument("--centre-on-bed", choices=("on", "off"), default=None)
-    ap.add_argument("--fit-spans", choices=("on", "off"), default=None)
-    ap.add_argument("--min-bed", type=non_negative_float, default=None, metavar="CM2")
-    ap.add_argument("--rebuilt-stand", type=non_negative_float, default=None, metavar="S")
     ap.add_argument("--orientations", type=positive_int, default=None, metavar="N")
     ap.add_argument("--yaw-spread", type=non_negative_float, default=None, metavar="DEG")
     ap.add_argument("--yaw", type=float, default=None, metavar="DEG")
-    ap.add_argument("--course-retries", type=non_negative_int, default=None, metavar="N")
-    ap.add_argument("--max-tilt", type=non_negative_float, default=None, metavar="DEG")
-    ap.add_argument("--screen", type=positive_int, default=None, metavar="F")
     ap.add_argument("--tilt-test", type=non_negative_float, default=None, metavar="DEG")
-    ap.add_argument("--reserve-top", type=non_negative_int, default=None, metavar="K")
     ap.add_argument("--reseat", choices=("on", "off"), default=None)
     ap.add_argument("--min-gap", type=positive_float, default=None, metavar="CM")
-    ap.add_argument("--bond", type=positive_float, default=None, metavar="MM")
-    ap.add_argument("--bond-spans", type=positive_float, default=None, metavar="MM")
-    ap.add_argument("--bond-corners", type=positive_float, default=None, metavar="MM")
-    ap.add_argument("--quoins", choices=("on", "off"), default=None)
     ap.add_argument("--dynamics", choices=DYNAMICS, default=None)
     ap.add_argument("--anchors", choices=("on", "off"), default=None)
     args = ap.parse_args()
+
+    def on(value: str | None) -> bool | None:
+        return None if value is None else value in ("on", "tight")
+
     name, config, wall = settings(
-        args.load_test,
-        args.support,
-        args.bed_probes,
-        args.plan_drift,
-        args.max_trials,
-        None if args.level is None else args.level == "on",
-        args.fresh_stand,
-        None if args.joints is None else args.joints == "tight",
-        None if args.inward is None else args.inward == "through",
-        None if args.centre_on_bed is None else args.centre_on_bed == "on",
-        None if args.fit_spans is None else args.fit_spans == "on",
-        args.min_bed,
-        args.rebuilt_stand,
-        args.orientations,
-        args.yaw_spread,
-        args.yaw,
-        args.course_retries,
-        args.max_tilt,
-        args.screen,
-        args.tilt_test,
-        args.reserve_top,
-        None if args.reseat is None else args.reseat == "on",
-        args.min_gap,
-        args.bond,
-        args.bond_spans,
-        args.bond_corners,
-        None if args.quoins is None else args.quoins == "on",
-        args.dynamics,
-        None if args.anchors is None else args.anchors == "on",
+        support=args.support,
+        drift_mm=args.plan_drift,
+        max_trials=args.max_trials,
+        level=on(args.level),
+        fresh_s=args.fresh_stand,
+        tight=on(args.joints),
+        orientations=args.orientations,
+        yaw_spread=args.yaw_spread,
+        yaw=args.yaw,
+        tilt_test=args.tilt_test,
+        reseat=on(args.reseat),
+        min_gap_cm=args.min_gap,
+        dynamics=args.dynamics,
+        anchors=on(args.anchors),
     )
     if args.stones != 24:
         name += f"-stones{args.stones}"

@@ -1,4 +1,5 @@
 import json
+import re
 import subprocess
 import sys
 
@@ -85,24 +86,43 @@ def test_python_m_drystack_runs():
     assert r.stdout.startswith("drystack ")
 
 
+def test_verify_of_a_corrupt_plan_is_a_one_line_error(tmp_path, capsys):
+    bad = tmp_path / "plan.json"
+    bad.write_text("{ nope")
+    assert main(["verify", str(bad)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error:") and "plan.json" in err and "Traceback" not in err
+
+
+def write_config(path, settings) -> str:
+    path.write_text(json.dumps(settings))
+    return str(path)
+
+
 def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, capsys):
     out = tmp_path / "wall"
     args = ["wall", "--variant", "greedy", "--generate", "shale:6", "--seed", "2"]
     args += ["--length", "0.2", "--courses", "1"]
-    checks = ["--tilt-test", "2", "--max-commits", "4", "--corner-offset", "0.01"]
-    checks += ["--plan-drift", "4", "--bed-probes", "6", "--joint", "3"]
-    checks += ["--min-bed", "4", "--centre-on-bed"]  # one course: neither changes the plan
-    assert (
-        main([*args, *checks, "--orientations", "2", "--max-trials", "2", "--out", str(out)]) == 0
-    )
+    settings = {
+        "tilt_test_deg": 2,
+        "max_commits": 4,
+        "plan_drift_m": 0.004,
+        "max_trials": 2,
+        "feasible": {"orientations_per_position": 2},
+        "wall": {"corner_offset_m": 0.01, "joint_m": 0.003},
+    }
+    config = write_config(tmp_path / "settings.json", settings)
+    assert main([*args, "--config", config, "--out", str(out)]) == 0
     for name in ("plan.json", "wall.png", "wall.glb"):
         assert (out / name).stat().st_size > 0
     written = json.loads((out / "plan.json").read_text())
     planner = written["parameters"]["planner"]
     assert planner["tilt_test_deg"] == 2 and planner["max_commits"] == 4
-    assert planner["plan_drift_m"] == 0.004 and planner["bed_probes"] == 6
-    assert planner["min_bed_m2"] == pytest.approx(0.0004) and planner["centre_on_bed"]
+    assert planner["plan_drift_m"] == 0.004 and planner["max_trials"] == 2
+    assert planner["feasible"]["orientations_per_position"] == 2
+    assert planner["feasible"]["sampler"] == "flat"  # left out: the variant's
     assert written["target"]["corner_offset_m"] == 0.01 and written["target"]["joint_m"] == 0.003
+    assert written["target"]["length_m"] == 0.2  # --length over the file's wall
     assert planner["support"]["method"] == "geometric"  # the default (the paper's: contacts)
     assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "wall.glb").read_bytes()[:4] == b"glTF"
@@ -110,14 +130,14 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     assert main(["verify", str(out / "plan.json"), "--seconds", "1", "--json"]) == 0
     report = json.loads(capsys.readouterr().out)
     assert report["verify"]["passed"] and len(report["verify"]["stones"]) >= 2
-
-
-def test_verify_of_a_corrupt_plan_is_a_one_line_error(tmp_path, capsys):
-    bad = tmp_path / "plan.json"
-    bad.write_text("{ nope")
-    assert main(["verify", str(bad)]) == 2
-    err = capsys.readouterr().err.strip()
-    assert err.startswith("error:") and "plan.json" in err and "Traceback" not in err
+    # the plan's own file as --config plans the same wall again, bit for bit
+    again = tmp_path / "again"
+    plan_file = str(out / "plan.json")
+    assert main([*args[:7], "--config", plan_file, "--out", str(again)]) == 0
+    replanned = json.loads((again / "plan.json").read_text())
+    assert replanned["steps"] == written["steps"]
+    assert replanned["parameters"] == written["parameters"]
+    assert replanned["target"] == written["target"]
 
 
 def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, capsys):
@@ -132,64 +152,29 @@ def test_wall_from_scanned_like_meshes_in_millimetres_of_another_kind(tmp_path, 
         mesh.apply_scale(1000.0)
         mesh.export(scans / f"scan{i}.stl")
     out = tmp_path / "wall"
-    args = [
-        "wall",
-        "--variant",
-        "greedy",
-        "--stones",
-        str(scans),
-        "--length",
-        "0.2",
-        "--courses",
-        "1",
-        "--orientations",
-        "2",
-        "--max-trials",
-        "4",
-    ]
+    loose = {"feasible": {"orientations_per_position": 2}, "max_trials": 4}
+    loose["wall"] = {"joint_m": None}  # released by their CoM (the paper)
+    config = write_config(tmp_path / "loose.json", loose)
+    args = ["wall", "--variant", "greedy", "--stones", str(scans), "--length", "0.2"]
+    args += ["--courses", "1", "--config", config]
     assert main([*args, "--out", str(out)]) == 2
     assert "--scale 0.001" in capsys.readouterr().err
-    assert main([*args, "--scale", "0.001", "--loose-joints", "--out", str(out)]) == 0
+    assert main([*args, "--scale", "0.001", "--out", str(out)]) == 0
     plan = json.loads((out / "plan.json").read_text())
     assert len(plan["steps"]) >= 2 and all(s["stone"].startswith("scan") for s in plan["steps"])
     assert plan["target"]["joint_m"] is None
 
 
-def test_wall_with_beds_asked_lays_the_middle_course_on_them(tmp_path):
-    out = tmp_path / "beds"
-    args = ["wall", "--variant", "greedy", "--generate", "shale:8", "--seed", "2"]
-    args += [
-        "--length",
-        "0.2",
-        "--courses",
-        "3",
-        "--orientations",
-        "2",
-        "--max-trials",
-        "2",
-        "--min-bed",
-        "6",
-        "--out",
-        str(out),
-    ]
-    assert main(args) == 0
-    steps = json.loads((out / "plan.json").read_text())["steps"]
-    middle = [s["features"]["bed_area_m2"] for s in steps if s["course"] == 1]
-    # without it this wall's second course has stones offering 5.2 and 5.8 cm^2; the first and
-    # top courses are not asked
-    assert middle and min(middle) >= 6e-4
-
-
-def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch, capsys):
+def test_wall_command_plans_at_the_engine_rate_and_with_the_settings_asked(
+    tmp_path, monkeypatch, capsys
+):
     import drystack.planner as planner
     from drystack.planner import PlannerConfig
 
-    seen = []
+    seen, walls = [], []
 
     class Stop(Exception):
         pass
-
-    walls = []
 
     def capture(stones, wall, policy, config, **kwargs):
         seen.append(config)
@@ -199,51 +184,137 @@ def test_wall_command_plans_at_the_engine_rate_asked(tmp_path, monkeypatch, caps
     monkeypatch.setattr(planner, "plan_wall", capture)
     args = ["wall", "--variant", "greedy", "--generate", "shale:6", "--courses", "1"]
     args += ["--out", str(tmp_path / "w")]
-    lean = [
-        "--release-heights",
-        "hulls",
-        "--hold",
-        "0",
-        "--early-exit",
-        "1",
-        "--give-up-after",
-        "3",
-        "--yaw",
-        "90",
-        "--yaw-spread",
-        "15",
-        "--header-courses",
-        "1",
-        "--dynamics",
-        "frozen",
-        "--bond-spans",
-        "20",
-        "--commit-baseline",
-        "--friction-anchor",
-    ]
-    for extra in ([], ["--physics-hz", "480"], ["--reseat"], lean, ["--bond-corners", "15"]):
+    lean = {
+        "feasible": {
+            "release_heights": "hulls",
+            "hold_steps": 0,
+            "early_exit_factor": 1,
+            "flat_yaw_deg": 90,
+            "flat_yaw_spread_deg": 15,
+            "dynamics": "frozen",
+        },
+        "max_empty_trials": 3,
+        "header_courses": [0],
+        "commit_baseline": True,
+    }
+    extras = (
+        [],
+        ["--physics-hz", "480"],
+        ["--config", write_config(tmp_path / "reseat.json", {"reseat": True})],
+        ["--config", write_config(tmp_path / "lean.json", lean), "--friction-anchor"],
+    )
+    for extra in extras:
         with pytest.raises(Stop):
             main([*args, *extra])
-    default, fast, reseated, leaner, _ = seen
+    default, fast, reseated, leaner = seen
+    assert default == PlannerConfig() and walls[0].courses == 1
     assert not default.reseat and reseated.reseat
-    assert default.feasible.release_heights == "rays" and default.feasible.hold_steps == 120
     assert leaner.feasible.release_heights == "hulls" and leaner.feasible.hold_steps == 0
-    assert default.feasible.early_exit_factor == 2.0 and leaner.feasible.early_exit_factor == 1.0
-    assert default.max_empty_trials is None and leaner.max_empty_trials == 3
-    assert (default.feasible.flat_yaw_deg, default.feasible.flat_yaw_spread_deg) == (0.0, 180.0)
+    assert leaner.feasible.early_exit_factor == 1.0 and leaner.max_empty_trials == 3
     assert (leaner.feasible.flat_yaw_deg, leaner.feasible.flat_yaw_spread_deg) == (90.0, 15.0)
-    assert default.header_courses == () and leaner.header_courses == (0,)  # 1 the first
-    assert default.feasible.dynamics == "full" and leaner.feasible.dynamics == "frozen"
-    assert walls[0].bond_spans_m is None and walls[3].bond_spans_m == pytest.approx(0.02)
-    assert walls[0].bond_corners_m is None and walls[4].bond_corners_m == pytest.approx(0.015)
-    # both at once: a one-line error, not a traceback
-    assert main([*args, "--bond-spans", "20", "--bond-corners", "15"]) == 2
-    err = capsys.readouterr().err.strip().splitlines()
-    assert len(err) == 1 and "bond_corners_m" in err[0]
-    assert not default.commit_baseline and leaner.commit_baseline
-    assert not default.physics.friction_anchor and leaner.physics.friction_anchor
-    assert default.physics == PlannerConfig().physics
+    assert leaner.header_courses == (0,) and leaner.feasible.dynamics == "frozen"
+    assert leaner.commit_baseline and leaner.physics.friction_anchor
+    assert leaner.feasible.sampler == default.feasible.sampler  # left out: the variant's
     assert fast.physics.timestep_s == 1 / 480
     for name in ("max_settle_steps", "hold_steps", "max_drop_steps"):
         assert getattr(fast.feasible, name) == 2 * getattr(default.feasible, name)
     assert fast.at_rate(240.0).feasible == default.feasible
+    # the paper's variant, and a file's settings over it
+    paper = write_config(tmp_path / "paper.json", {"max_trials": 5})
+    with pytest.raises(Stop):
+        main([*args[:2], "paper", *args[3:], "--config", paper])
+    assert seen[-1].feasible.sampler == "uniform" and seen[-1].support.method == "contacts"
+    assert seen[-1].max_trials == 5
+    # settings recorded at 480 Hz stay at 480 Hz unless --physics-hz says otherwise
+    at_480 = write_config(tmp_path / "480.json", fast.to_json())
+    with pytest.raises(Stop):
+        main([*args, "--config", at_480])
+    assert seen[-1] == fast
+
+
+@pytest.mark.parametrize(
+    "settings, message",
+    [
+        ({"max_trails": 3}, "settings.json: unknown field 'max_trails'"),
+        ({"max_trials": "many"}, "settings.json.max_trials: 'many' is not an integer"),
+        ({"max_trials": 2.5}, "settings.json.max_trials: 2.5 is not an integer"),
+        ({"reseat": 1}, "settings.json.reseat: 1 is not true or false"),
+        ({"plan_drift_m": "3 mm"}, "settings.json.plan_drift_m: '3 mm' is not a finite number"),
+        ({"feasible": {"sampler": "telepathy"}}, "settings.json.feasible: unknown orientation"),
+        ({"feasible": {"orientationz": 2}}, "settings.json.feasible: unknown field 'orientationz'"),
+        ({"feasible": []}, "settings.json.feasible: [] is not an object"),
+        ({"physics": {"timestep_s": 0}}, "settings.json.physics.timestep_s: 0 is not positive"),
+        ({"support": {"method": "telepathy"}}, "settings.json.support.method: 'telepathy' is not"),
+        ({"header_courses": [0, "1"]}, "settings.json.header_courses[1]: '1' is not an integer"),
+        ({"header_courses": [5]}, "settings.json.header_courses: course 5 (0 the first)"),
+        (
+            {"load_test_weights": 1.5},
+            "settings.json.load_test_weights: 1.5: this option was retired",
+        ),
+        ({"quoins": True}, "in git tag lab-2026-12"),
+        ({"wall": {"bond_m": 0.02}}, "settings.json.wall.bond_m: 0.02: this option was retired"),
+        ({"wall": {"length_m": -1}}, "settings.json.wall: a wall needs a positive length"),
+        ({"policy": "telepathy"}, "settings.json.policy: 'telepathy' is not one of hierarchical"),
+        ({"planner": "mason"}, "settings of the mason planner, but --variant greedy plans with"),
+    ],
+)
+def test_a_bad_wall_config_is_a_one_line_error_and_plans_nothing(
+    tmp_path, capsys, settings, message
+):
+    config = write_config(tmp_path / "settings.json", settings)
+    out = tmp_path / "w"
+    args = ["wall", "--variant", "greedy", "--generate", "shale:6", "--courses", "1"]
+    assert main([*args, "--config", config, "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert err.startswith("error: ") and message in err, err
+    assert "\n" not in err and "Traceback" not in err
+    assert not out.exists()
+
+
+def test_a_wall_config_takes_retired_settings_off_as_records_hold_them(
+    tmp_path, monkeypatch, capsys
+):
+    import drystack.planner as planner
+    from drystack.planner import PlannerConfig
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    monkeypatch.setattr(planner, "plan_wall", lambda *a, **k: seen.append(a[3]) or _raise(Stop))
+    record = PlannerConfig().to_json()
+    assert record["bed_probes"] == 0 and record["feasible"]["reseed"] is False
+    record |= {"min_bed_m2": None, "quoins": False, "course_retries": 0}
+    record["feasible"] |= {"screen_factor": 1}
+    config = write_config(tmp_path / "old.json", record)
+    out = ["--generate", "shale:6", "--out", str(tmp_path / "w")]
+    with pytest.raises(Stop):
+        main(["wall", "--variant", "greedy", "--config", config, *out])
+    assert seen == [PlannerConfig()]
+    # without --variant a file says its planner ("greedy" or "mason"), else it is the mason's
+    with pytest.raises(Stop):
+        main(["wall", "--config", write_config(tmp_path / "g.json", {"planner": "greedy"}), *out])
+    assert seen[-1] == PlannerConfig()
+    assert main(["wall", "--config", config, *out]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown field" in err and "--variant greedy" in err and "\n" not in err
+    # a missing or broken file
+    assert main(["wall", "--config", str(tmp_path / "none.json"), *out]) == 2
+    assert "none.json: no such file" in capsys.readouterr().err
+    (tmp_path / "bad.json").write_text("{ nope")
+    assert main(["wall", "--config", str(tmp_path / "bad.json"), *out]) == 2
+    assert "not valid JSON" in capsys.readouterr().err
+
+
+def _raise(e):
+    raise e
+
+
+def test_drystack_wall_help_lists_at_most_twenty_options(capsys):
+    with pytest.raises(SystemExit):
+        main(["wall", "--help"])
+    text = capsys.readouterr().out
+    options = set(re.findall(r"^  (--[\w-]+)", text, re.M))  # one line per option
+    assert "--config" in options and "--variant" in options
+    assert len(options) <= 20, sorted(options)

@@ -166,14 +166,50 @@ def test_drystack_verify_json_reports_the_wall_quality(small_wall, tmp_path, cap
     assert q["tilt_margin_deg"] > 0 and 0 < q["filling_ratio"] < 1
 
 
-def test_drystack_wall_refuses_a_greedy_option_without_its_variant(tmp_path, capsys):
+def test_drystack_wall_refuses_a_greedy_setting_without_its_variant(tmp_path, capsys):
+    import json
+
     from drystack.cli import main
 
-    out = tmp_path / "w"
-    assert main(["wall", "--generate", "shale:8", "--support", "contacts", "--out", str(out)]) == 2
-    err = capsys.readouterr().err
-    assert "--support is an option of the greedy planner" in err and "--variant greedy" in err
+    out, config = tmp_path / "w", tmp_path / "greedy.json"
+    config.write_text(json.dumps({"support": {"method": "contacts"}}))
+    args = ["wall", "--generate", "shale:8", "--config", str(config), "--out", str(out)]
+    assert main(args) == 2
+    err = capsys.readouterr().err.strip()
+    assert "unknown field 'support'" in err and "--variant greedy" in err and "\n" not in err
     assert not out.exists()
+
+
+def test_drystack_wall_reads_the_mason_settings_from_a_file(tmp_path, capsys, monkeypatch):
+    import json
+
+    import drystack.walls.mason as mason
+    from drystack.cli import main
+    from drystack.walls.mason import MasonConfig
+
+    seen = []
+
+    class Stop(Exception):
+        pass
+
+    def capture(stones, wall, config, **kwargs):
+        seen.append((wall, config))
+        raise Stop
+
+    monkeypatch.setattr(mason, "plan_mason_wall", capture)
+    record = MasonConfig().to_json()  # as a mason plan records it, "planner": "mason" in it
+    record["choices"] = 4
+    record["layout"] = {"beam": 12}
+    record["settle"] |= {"reseed": False, "screen_factor": 1}  # retired, off: as old plans have
+    config = tmp_path / "mason.json"
+    config.write_text(json.dumps(record | {"wall": {"length_m": 0.4}}))
+    with pytest.raises(Stop):
+        main(["wall", "--generate", "shale:8", "--config", str(config), "--out", str(tmp_path)])
+    wall, got = seen[-1]
+    assert got.choices == 4 and got.layout.beam == 12 and got.layout.joint_m == 0.002
+    assert got.settle == MasonConfig().settle and wall.length_m == 0.4
+    assert main(["wall", "--variant", "greedy", "--config", str(config), "--out", "x"]) == 2
+    assert "settings of the mason planner" in capsys.readouterr().err
 
 
 def test_the_mason_settings_at_another_engine_rate_last_as_long():

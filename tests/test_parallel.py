@@ -108,7 +108,7 @@ def test_a_wall_planned_with_workers_is_the_same_plan(shale_stones, reseat, base
     # the structure's own motion while the planner runs the commit's tests
     wall = Wall(length_m=0.2, thickness_m=0.07, courses=2 if baseline else 1)
     config = PlannerConfig(
-        feasible=FeasibleConfig(sampler="flat", orientations_per_position=2, reseed=True),
+        feasible=FeasibleConfig(sampler="flat", orientations_per_position=2),
         max_trials=2,
         reseat=reseat,
         commit_baseline=baseline,
@@ -192,27 +192,3 @@ def test_a_worker_that_dies_is_a_clear_error_and_closes_the_pool(shale_stones):
             evaluate_starts(w, top, starts, FLAT, pool=pool)
         # the world is still usable in this process
         assert evaluate_starts(w, top, starts[:3], FLAT).tried == 3
-
-
-def test_reseeding_in_a_pool_finds_what_one_process_finds(shale_stones):
-    from dataclasses import replace
-
-    from drystack.feasible import feasible_poses
-
-    config = replace(FLAT, reseed=True, early_exit_factor=np.inf)  # so that stones come to rest
-    runs = []
-    for workers in (None, 2):
-        with World() as w:
-            top, starts = _structure(w, shale_stones)
-            x, y, _ = w.pose(w.body(shale_stones[1])).p
-            region = Region(x - 0.03, x + 0.03, y - 0.01, y + 0.01)
-            if workers is None:
-                runs.append(feasible_poses(w, top, region, config, np.random.default_rng(8)))
-            else:
-                with CandidatePool(workers) as pool:
-                    runs.append(
-                        feasible_poses(w, top, region, config, np.random.default_rng(8), pool=pool)
-                    )
-    serial, parallel = runs
-    assert serial.tried > len(starts)  # the second pass ran
-    assert _same(serial, parallel)

@@ -61,20 +61,6 @@ def test_filter_4_applies_to_middle_stones_only():
     assert no_corners.sizes["X_F4"] == 2
 
 
-def test_filter_4_with_a_lowest_top_drops_middles_that_dip_below_it():
-    # tops 0.03, 0.05, 0.07 (com + 0.02); corners' CoMs at 0.045: the first two are lower
-    cs = [cand(z=0.01), cand(z=0.03), cand(z=0.05)]
-    corners = (0.045, 0.045)
-    paper = WallFilter().choose(cs, PlacementContext("middle", corner_heights_m=corners), RNG)
-    assert paper.sizes["X_F4"] == 2
-    ctx = PlacementContext("middle", corner_heights_m=corners, min_top_m=0.045)
-    d = WallFilter().choose(cs, ctx, RNG)
-    assert d.sizes["X_F4"] == 1 and d.index == 1
-    # corners are not held to it
-    corner = WallFilter().choose(cs, PlacementContext("corner", min_top_m=0.1), RNG)
-    assert corner.sizes["X_F4"] == 3
-
-
 def test_filter_5_keeps_interlocking_at_least_the_mean():
     cs = [cand(inter=1), cand(inter=2), cand(inter=3)]
     d = WallFilter().choose(cs, PlacementContext("middle"), RNG)
@@ -144,25 +130,6 @@ def test_the_stone_closing_a_course_leaves_the_narrower_joints():
     assert WallFilter().choose(cs, PlacementContext("middle", course_line_m=0.04), RNG).index == 0
 
 
-def test_filter_1_asks_for_a_bed_only_when_told_to():
-    cs = [cand(bed=0.0001), cand(bed=0.0006), cand(bed=0.0008, inward=False)]
-    d = WallFilter().choose(cs, PlacementContext("middle", min_bed_m2=0.0005), RNG)
-    assert d.sizes["X_F1"] == 1 and d.index == 1
-    assert WallFilter().choose(cs, PlacementContext("middle"), RNG).sizes["X_F1"] == 2
-    with pytest.raises(ValueError, match="beds"):  # features measured without their beds
-        WallFilter().choose([cand(bed=None)], PlacementContext("middle", min_bed_m2=0.0005), RNG)
-
-
-def test_max_dip_is_recorded_only_when_set_and_must_be_a_length():
-    from drystack.planner import PlannerConfig
-
-    assert "max_dip_m" not in PlannerConfig().to_json()  # old settings' hashes unchanged
-    assert PlannerConfig(max_dip_m=0.01).to_json()["max_dip_m"] == 0.01
-    for bad in (-0.001, float("nan")):
-        with pytest.raises(ValueError):
-            PlannerConfig(max_dip_m=bad)
-
-
 def test_the_margin_filter_keeps_margins_at_least_the_mean_and_drops_poses_without_one():
     order = ("inward", "thrust", "area", "margin", "height", "interlock")
     # margins 0.004, 0.012, 0.014 (mean 0.01) and one support spanning no area
@@ -175,21 +142,3 @@ def test_the_margin_filter_keeps_margins_at_least_the_mean_and_drops_poses_witho
     assert none.sizes["X_F4"] == 0 and none.index is None
     with pytest.raises(ValueError, match="unknown wall filters"):
         WallFilter(filters=("inward", "rocking"))
-
-
-def test_the_wall_filter_prefers_a_bonded_pose_among_those_it_keeps():
-    from dataclasses import replace
-
-    cands = [cand(z=0.08, x_range=(0.0, 0.1)) for _ in range(2)]  # tops at 0.100
-    cands[0] = replace(cands[0], bond_shortfall_m=0.012)
-    line = PlacementContext("corner", course=1, course_line_m=0.100)
-    # equal in every filter and on the line: the bonded one
-    assert WallFilter().choose(cands, line, RNG).index == 1
-    # a shortfall counts as a miss of the line, in m: 12 mm short of a bond beats 15 mm high
-    cands[1] = replace(cands[1], features=replace(cands[1].features, top_height_m=0.115))
-    assert WallFilter().choose(cands, line, RNG).index == 0
-    # without a line: a random pose among the best bonded
-    free = PlacementContext("corner", course=1)
-    cands = [replace(c, bond_shortfall_m=b) for c, b in zip(cands * 2, (0.01, 0.0, 0.0, 0.02))]
-    picks = {WallFilter().choose(cands, free, np.random.default_rng(s)).index for s in range(12)}
-    assert picks == {1, 2}

@@ -29,9 +29,6 @@ from rich.table import Table
 
 from drystack import __version__
 from drystack.argtypes import (
-    course_numbers,
-    non_negative_float,
-    non_negative_int,
     positive_float,
     positive_int,
 )
@@ -284,19 +281,16 @@ def candidate_pool(workers: int):
 
 
 def cmd_wall(args) -> int:
-
     from drystack.plan import stage_stones
-    from drystack.planner import PlannerConfig, plan_wall
+    from drystack.planner import plan_wall
     from drystack.policies import WALL_POLICIES
-    from drystack.support import SupportConfig
-    from drystack.targets import Wall
-    from drystack.variants import WALL_VARIANTS, wall_variant
+    from drystack.variants import WALL_VARIANTS
 
     if args.list_variants:
         for v in WALL_VARIANTS.values():
             console.print(f"{v.name:8s} {v.line}", highlight=False, soft_wrap=True)
         return 0
-    variant = wall_variant(args.variant)
+    variant, config, wall, policy = wall_settings(args)
     if args.record:  # before planning: a missing optional package is said at once
         from drystack.record import require_rerun
 
@@ -305,82 +299,15 @@ def cmd_wall(args) -> int:
         raise DrystackError("drystack wall needs --out DIR (the folder for the plan and pictures)")
     out = out_folder(args.out)
     if variant.planner == "mason":
-        _refuse_greedy_options(args)
-        return _mason_wall(args, out)
-    try:
-        wall = Wall(
-            length_m=args.length,
-            thickness_m=args.thickness,
-            courses=args.courses,
-            corner_offset_m=args.corner_offset,
-            joint_m=args.joint / 1000 if args.joint is not None else None,
-            bond_m=args.bond / 1000 if args.bond else None,
-            bond_spans_m=args.bond_spans / 1000 if args.bond_spans else None,
-            bond_corners_m=args.bond_corners / 1000 if args.bond_corners else None,
-        )
-    except ValueError as e:
-        raise DrystackError(str(e)) from None
-    beyond = [c for c in args.header_courses if c > wall.courses]
-    if beyond:
-        raise DrystackError(f"--header-courses {beyond[0]}: the wall has {wall.courses} courses")
+        return _mason_wall(args, out, config, wall)
     stones = load_stones(args)
     out.mkdir(parents=True, exist_ok=True)
     stones = stage_stones(stones, out)
-    config = PlannerConfig(
-        feasible=replace(
-            PlannerConfig().feasible,
-            sampler=args.sampler,
-            orientations_per_position=args.orientations,
-            flat_yaw_deg=args.yaw,
-            flat_yaw_spread_deg=args.yaw_spread,
-            dynamics=args.dynamics,
-            reseed=args.reseed,
-            screen_factor=args.screen,
-            release_heights=args.release_heights,
-            hold_steps=args.hold,
-            early_exit_factor=args.early_exit,
-        ),
-        support=SupportConfig(method=args.support),
-        max_trials=args.max_trials,
-        max_empty_trials=args.give_up_after,
-        load_test_weights=args.load_test,
-        max_commits=args.max_commits,
-        tilt_test_deg=args.tilt_test,
-        plan_drift_m=args.plan_drift / 1000 if args.plan_drift > 0 else None,
-        bed_probes=args.bed_probes,
-        level_courses=args.level == "on",
-        fresh_stand_s=args.fresh_stand,
-        max_candidates_per_placement=args.budget_candidates,
-        max_seconds_per_placement=args.budget_seconds,
-        centre_on_bed=args.centre_on_bed,
-        min_bed_m2=args.min_bed / 1e4 if args.min_bed > 0 else None,
-        rebuilt_stand_s=args.rebuilt_stand,
-        shake_commit_m=args.shake_commit / 1000,
-        course_retries=args.course_retries,
-        max_bed_tilt_deg=args.max_bed_tilt,
-        stone_order=args.stone_order,
-        reseat=args.reseat,
-        header_courses=tuple(c - 1 for c in args.header_courses),
-        quoins=args.quoins,
-        commit_baseline=args.commit_baseline,
-    )
-    if variant.name == "paper":
-        paper = variant.settings()
-        config = replace(
-            config,
-            feasible=replace(
-                config.feasible, sampler=paper.feasible.sampler, dynamics=paper.feasible.dynamics
-            ),
-            support=paper.support,
-        )
-    config = config.at_rate(args.physics_hz)  # the same settings at the default rate
-    config = replace(config, physics=replace(config.physics, friction_anchor=args.friction_anchor))
-    policy = WALL_POLICIES[args.policy]()
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
         plan = plan_wall(
             stones,
             wall,
-            policy,
+            WALL_POLICIES[policy](),
             config,
             seed=args.seed,
             progress=lambda d, t, w: update(d, t),
@@ -409,55 +336,130 @@ def cmd_wall(args) -> int:
         f"{m['candidates']} candidates ({100 * m['feasible'] / max(1, m['candidates']):.0f} % feasible), "
         f"{m['planning_seconds']:.0f} s planning ({m['seconds_per_stone']:.1f} s per stone)"
     )
-    for r in m.get("course_retries", []):
-        console.print(
-            f"went back to plan course {r['course'] + 1} again "
-            f"(the courses had {' '.join(map(str, r['stones_per_course']))} stones)"
-        )
     for p in paths.values():
         console.print(f"wrote {p}")
     return 0
 
 
-MASON_WALL_OPTIONS = frozenset(
-    {"generate", "stones", "scale", "length", "thickness", "courses", "seed", "workers"}
-    | {"physics_hz", "friction_anchor", "gif", "out", "variant", "list_variants", "record"}
-)
-"""The ``drystack wall`` options the mason planner takes; the others are the greedy planner's."""
+def wall_settings(args):
+    """``drystack wall``'s variant, planner settings, wall and (greedy planner) policy name:
+    the variant's settings (``--variant``), those ``--config`` sets over them, then the wall's
+    size and the engine's rate and anchors where their options are given.
 
-
-def _refuse_greedy_options(args) -> None:
-    """A one-line error for an option of the greedy planner given to the mason planner (it would
-    be ignored)."""
-    defaults = vars(build_parser().parse_args(["wall"]))
-    for key, value in vars(args).items():
-        if key in MASON_WALL_OPTIONS or key not in defaults or key in ("func", "command"):
-            continue
-        if value != defaults[key]:
-            flag = "--" + key.replace("_", "-")
-            raise DrystackError(
-                f"{flag} is an option of the greedy planner: add --variant greedy (or paper)"
-            )
-
-
-def _mason_wall(args, out: Path) -> int:
-    """``drystack wall`` with the mason planner: plan, write, verify, and say how it came out;
-    exit 1 where the plan does not stand rebuilt from its file."""
-    from drystack.plan import load_plan, stage_stones
+    Raises:
+        DrystackError: an unknown variant, or a ``--config`` file that is missing, not JSON, or
+            holds an unknown or ill-typed field (one line, naming the field).
+    """
+    from drystack.physics import PhysicsConfig
+    from drystack.policies import WALL_POLICIES
+    from drystack.records import settings_from_json, shown
+    from drystack.support import SUPPORT_METHODS, SUPPORT_SURFACES, SupportConfig
     from drystack.targets import Wall
-    from drystack.verify import planned_physics, verify
-    from drystack.walls.mason import MasonConfig, plan_mason_wall
-    from drystack.walls.quality import quality, tilt_margin_deg
+    from drystack.variants import DEFAULT_WALL_VARIANT, wall_variant
+    from drystack.verify import PHYSICS_CHECKS
 
+    checks = {
+        PhysicsConfig: PHYSICS_CHECKS,
+        SupportConfig: {
+            "positive": ("gap_m", "candidate_faces"),
+            "non_negative": ("face_samples",),
+            "choices": {"method": SUPPORT_METHODS, "surface": SUPPORT_SURFACES},
+        },
+    }
+    record, where = ({}, "--config") if args.config is None else read_config(args.config)
+    settings, wall_record, policy = dict(record), {}, "hierarchical"
+    planner = settings.pop("planner", None)
+    if planner not in (None, "mason", "greedy"):
+        raise DrystackError(f"{where}.planner: {shown(planner)} is not one of mason, greedy")
+    if args.variant is not None:
+        variant = wall_variant(args.variant)
+        if planner is not None and planner != variant.planner:
+            raise DrystackError(
+                f"{where}: settings of the {planner} planner, but --variant {variant.name} "
+                f"plans with the {variant.planner} planner"
+            )
+    else:
+        variant = wall_variant(planner or DEFAULT_WALL_VARIANT)
+    if "wall" in settings:
+        wall_record = settings.pop("wall")
+        if isinstance(wall_record, dict) and wall_record.get("type", "wall") == "wall":
+            wall_record = {k: v for k, v in wall_record.items() if k != "type"}
+    if variant.planner == "greedy" and "policy" in settings:
+        policy = settings.pop("policy")
+        if policy not in WALL_POLICIES:
+            raise DrystackError(
+                f"{where}.policy: {shown(policy)} is not one of {', '.join(WALL_POLICIES)}"
+            )
+    base = variant.settings()
     try:
-        wall = Wall(length_m=args.length, thickness_m=args.thickness, courses=args.courses)
+        config = settings_from_json(base, settings, where, checks)
+    except DrystackError as e:
+        top_level = str(e).startswith(f"{where}: unknown field")
+        if variant.planner == "mason" and args.variant is None and top_level:
+            raise DrystackError(
+                f'{e} (the mason planner\'s settings; add --variant greedy, or "planner": '
+                '"greedy", for the greedy planner\'s)'
+            ) from None
+        raise
+    wall = settings_from_json(Wall(), wall_record, f"{where}.wall")
+    size = {"length_m": args.length, "thickness_m": args.thickness, "courses": args.courses}
+    try:
+        wall = replace(wall, **{k: v for k, v in size.items() if v is not None})
     except ValueError as e:
         raise DrystackError(str(e)) from None
+    beyond = [c for c in getattr(config, "header_courses", ()) if c >= wall.courses]
+    if beyond:
+        raise DrystackError(
+            f"{where}.header_courses: course {beyond[0]} (0 the first) is beyond the wall's "
+            f"{wall.courses} courses"
+        )
+    if args.physics_hz is not None:  # the same settings at that rate
+        config = config.at_rate(args.physics_hz)
+    if args.friction_anchor is not None:
+        physics = replace(config.physics, friction_anchor=args.friction_anchor)
+        config = replace(config, physics=physics)
+    return variant, config, wall, policy
+
+
+def read_config(path: str) -> tuple[dict, str]:
+    """The settings of a ``--config`` file and the name its errors give them: a JSON object of
+    settings, or a plan file (its ``parameters.planner``, with its ``target`` as the wall and,
+    for the greedy planner, its ``parameters.policy``)."""
+    file = Path(path)
+    if not file.is_file():
+        raise DrystackError(f"--config {file}: no such file")
+    try:
+        data = json.loads(file.read_text(encoding="utf-8"))
+    except (UnicodeDecodeError, json.JSONDecodeError) as e:
+        raise DrystackError(f"--config {file}: not valid JSON ({e})") from None
+    if not isinstance(data, dict):
+        raise DrystackError(f"--config {file}: not a JSON object of settings")
+    if not str(data.get("format", "")).startswith("drystack.plan/"):
+        return data, str(file)
+    parameters = data.get("parameters") if isinstance(data.get("parameters"), dict) else {}
+    settings = parameters.get("planner")
+    if not isinstance(settings, dict):
+        raise DrystackError(f"--config {file}: the plan records no settings (parameters.planner)")
+    settings = dict(settings)
+    if isinstance(data.get("target"), dict):
+        settings["wall"] = data["target"]
+    if settings.get("planner") != "mason" and "policy" in parameters:
+        settings["policy"] = parameters["policy"]
+    return settings, f"{file}: parameters.planner"
+
+
+def _mason_wall(args, out: Path, config, wall) -> int:
+    """``drystack wall`` with the mason planner (``config``, a
+    :class:`~drystack.walls.mason.MasonConfig`): plan, write, verify, and say how it came out;
+    exit 1 where the plan does not stand rebuilt from its file."""
+    from drystack.plan import load_plan, stage_stones
+    from drystack.verify import planned_physics, verify
+    from drystack.walls.mason import plan_mason_wall
+    from drystack.walls.quality import quality, tilt_margin_deg
+
     stones = load_stones(args)
     out.mkdir(parents=True, exist_ok=True)
     stones = stage_stones(stones, out)
-    config = MasonConfig().at_rate(args.physics_hz) if args.physics_hz != 240 else MasonConfig()
-    config = replace(config, physics=replace(config.physics, friction_anchor=args.friction_anchor))
     with candidate_pool(args.workers) as pool, progress_bar("planning the wall", 1) as update:
         plan = plan_mason_wall(
             stones, wall, config, seed=args.seed, progress=lambda d, t, w: update(d, t), pool=pool
@@ -612,40 +614,38 @@ def add_stone_source(p: argparse.ArgumentParser) -> None:
     )
 
 
-def add_physics_rate(p: argparse.ArgumentParser) -> None:
+def add_physics_rate(p: argparse.ArgumentParser, keep: bool = False) -> None:
     """``--physics-hz``: the engine's rate for a planning command (see
     :func:`drystack.feasible.at_engine_rate`), and ``--friction-anchor``
-    (:attr:`drystack.physics.PhysicsConfig.friction_anchor`)."""
+    (:attr:`drystack.physics.PhysicsConfig.friction_anchor`). With ``keep`` both default to
+    None: the settings keep their own (``drystack wall``'s variant or ``--config``)."""
     from drystack.physics import PhysicsConfig
 
+    hz = 1.0 / PhysicsConfig().timestep_s
+    anchor = "on" if PhysicsConfig().friction_anchor else "off"
+    own = "the settings' own, " if keep else ""
     p.add_argument(
         "--physics-hz",
         type=positive_float,
-        default=1.0 / PhysicsConfig().timestep_s,
-        help="engine steps a second (default %(default)g); the feasible test's step counts are "
+        default=None if keep else hz,
+        help=f"engine steps a second (default {own}{hz:g}); the feasible test's step counts are "
         "scaled with it, so that its durations stay the same, and the plan is verified at it",
     )
     p.add_argument(
         "--friction-anchor",
         action=argparse.BooleanOptionalAction,
-        default=PhysicsConfig().friction_anchor,
+        default=None if keep else PhysicsConfig().friction_anchor,
         help="keep each contact's friction anchor, so that stones held by static friction do not "
         "creep (Bullet's friction anchors; the plan records it and drystack verify rebuilds with "
-        "them) "
-        f"(default {'on' if PhysicsConfig().friction_anchor else 'off'})",
+        f"them) (default {own}{anchor})",
     )
 
 
 def build_parser() -> argparse.ArgumentParser:
-    from drystack.feasible import DYNAMICS
-    from drystack.planner import PlannerConfig
-    from drystack.policies import WALL_POLICIES
-    from drystack.stones import STONE_ORDERS
     from drystack.targets import Wall
     from drystack.variants import DEFAULT_WALL_VARIANT
 
-    planner = PlannerConfig()  # the wall command's defaults are the planner's
-    joint_mm = Wall().joint_m * 1000
+    default_wall = Wall()
 
     parser = argparse.ArgumentParser(
         prog="drystack", description=__doc__.splitlines()[0] if __doc__ else None
@@ -690,336 +690,34 @@ def build_parser() -> argparse.ArgumentParser:
     feas.set_defaults(func=cmd_feasible)
 
     wall = sub.add_parser(
-        "wall", help="plan a dry-stacked wall (Algorithms 2-3) and write plan, picture, 3-D file"
+        "wall",
+        help="plan a dry-stacked wall and write plan, picture, 3-D file",
+        description="Plan a dry-stacked wall (Algorithms 2-3 of the paper, or the mason planner) "
+        "and write plan.json, wall.png and wall.glb. Settings beyond these options come from "
+        "--variant and --config.",
     )
     add_stone_source(wall)
     wall.add_argument(
-        "--length", type=positive_float, default=0.32, help="wall length, m (default 0.32)"
+        "--length", type=positive_float, help=f"wall length, m (default {default_wall.length_m:g})"
     )
     wall.add_argument(
-        "--thickness", type=positive_float, default=0.07, help="wall thickness, m (default 0.07)"
+        "--thickness",
+        type=positive_float,
+        help=f"wall thickness, m (default {default_wall.thickness_m:g})",
     )
     wall.add_argument(
-        "--courses", type=positive_int, default=4, help="number of courses (default 4)"
-    )
-    wall.add_argument(
-        "--joint",
-        type=non_negative_float,
-        default=joint_mm,
-        metavar="MM",
-        help="lay stones tight: corner stones with their outer end at the wall's end, the others "
-        f"released this far from their neighbour (default {joint_mm:g} mm)",
-    )
-    wall.add_argument(
-        "--bond",
-        type=non_negative_float,
-        default=0.0,
-        metavar="MM",
-        help="break joint: above the first course, prefer poses whose ends lie at least MM "
-        "along the wall from every joint of the course below (default 0: off)",
-    )
-    wall.add_argument(
-        "--bond-spans",
-        type=non_negative_float,
-        default=0.0,
-        metavar="MM",
-        help="break joint: above the first course, release a stone laid from a side only turned "
-        "so that its far end lies at least MM along the wall from every joint of the course "
-        "below (default 0: off)",
-    )
-    wall.add_argument(
-        "--bond-corners",
-        type=non_negative_float,
-        default=0.0,
-        metavar="MM",
-        help="break joint at the corners: above the first course, lay a corner stone long or "
-        "short enough, and turned so, that its inner end lies at least MM along the wall from "
-        "every joint of the course below; the course's other stones follow it (default 0: off)",
-    )
-    wall.add_argument(
-        "--loose-joints",
-        dest="joint",
-        action="store_const",
-        const=None,
-        help="release stones by their CoM over a band instead (the paper; corners over the stone below)",
-    )
-    wall.add_argument(
-        "--corner-offset",
-        type=float,
-        default=None,
-        metavar="M",
-        help="how far inward of the CoM of the outermost stone below an upper corner stone's "
-        "release band is centred, m (default: half the band, so that the band starts over that stone's CoM)",
+        "--courses",
+        type=positive_int,
+        help=f"number of courses (default {default_wall.courses})",
     )
     wall.add_argument("--seed", type=int, default=0)
-    wall.add_argument(
-        "--policy",
-        choices=tuple(WALL_POLICIES),
-        default="hierarchical",
-        help="the paper's filter; relaxed: it, falling back to the last non-empty filtered set; random",
-    )
-    wall.add_argument(
-        "--sampler",
-        choices=("uniform", "flat", "resting"),
-        default=planner.feasible.sampler,
-        help=f"orientation sampler (default {planner.feasible.sampler}; the paper: uniform)",
-    )
-    wall.add_argument(
-        "--orientations",
-        type=positive_int,
-        default=planner.feasible.orientations_per_position,
-        help="orientations per release position",
-    )
-    wall.add_argument(
-        "--yaw",
-        type=float,
-        default=planner.feasible.flat_yaw_deg,
-        help="flat and resting samplers: the direction of a stone's longest extent, degrees from "
-        "the wall's (0: stretchers, along the wall; 90: headers, across it), within --yaw-spread",
-    )
-    wall.add_argument(
-        "--yaw-spread",
-        type=float,
-        default=planner.feasible.flat_yaw_spread_deg,
-        help="flat and resting samplers: stones within this many degrees of --yaw (180: any yaw)",
-    )
-    wall.add_argument(
-        "--dynamics",
-        choices=DYNAMICS,
-        default=planner.feasible.dynamics,
-        help="placed stones simulated while a candidate settles: all, those near it, or none "
-        "(frozen: whether the structure bears the stone is left to the commit checks; default "
-        f"{planner.feasible.dynamics}; the paper: full)",
-    )
-    wall.add_argument(
-        "--release-heights",
-        choices=("rays", "hulls"),
-        default=planner.feasible.release_heights,
-        help="read the structure under a release from the engine's rays or, about ten times "
-        f"cheaper, the stones' hulls (default {planner.feasible.release_heights})",
-    )
-    wall.add_argument(
-        "--hold",
-        type=non_negative_int,
-        default=planner.feasible.hold_steps,
-        metavar="STEPS",
-        help="rest check: steps of 1/240 s a settled candidate must then stay put (default "
-        f"{planner.feasible.hold_steps}; 0: none, the paper, leaving the commit's stand test)",
-    )
-    wall.add_argument(
-        "--early-exit",
-        type=positive_float,
-        default=planner.feasible.early_exit_factor,
-        metavar="F",
-        help="give a candidate up once it has moved F times the accept distance or angle "
-        f"(default {planner.feasible.early_exit_factor:g}; 1: as soon as it has moved past them)",
-    )
-    wall.add_argument(
-        "--screen",
-        type=positive_int,
-        default=planner.feasible.screen_factor,
-        metavar="F",
-        help="draw F times the orientations and release those whose CoM lies best over where "
-        f"they would first touch the structure (default {planner.feasible.screen_factor}; 1: off, the paper)",
-    )
-    wall.add_argument(
-        "--reseed",
-        action=argparse.BooleanOptionalAction,
-        default=planner.feasible.reseed,
-        help="release a candidate once more where it came to rest too far from its release "
-        f"(default {'on' if planner.feasible.reseed else 'off'}; the paper: off)",
-    )
-    wall.add_argument(
-        "--centre-on-bed",
-        action=argparse.BooleanOptionalAction,
-        default=planner.centre_on_bed,
-        help="release stones above the first course over the middle of the bed below instead "
-        f"of the wall's axis (default {'on' if planner.centre_on_bed else 'off'})",
-    )
-    wall.add_argument(
-        "--reseat",
-        action=argparse.BooleanOptionalAction,
-        default=planner.reseat,
-        help="after each placement put the placed stones back at their poses in the plan, at "
-        "rest, so that the engine's creep does not add up over a long wall "
-        f"(default {'on' if planner.reseat else 'off'})",
-    )
-    wall.add_argument(
-        "--quoins",
-        action=argparse.BooleanOptionalAction,
-        default=planner.quoins,
-        help="lay the corner stones across the wall in the first, third, ... course and along "
-        "it in the others, as masons lay quoins long and short "
-        f"(default {'on' if planner.quoins else 'off'})",
-    )
-    wall.add_argument(
-        "--commit-baseline",
-        action=argparse.BooleanOptionalAction,
-        default=planner.commit_baseline,
-        help="judge a commit by what the new stone changes: the stand, tilt, fresh and drift "
-        "checks allow each placed stone the motion the structure shows without it in the stand "
-        "and tilt tests "
-        f"(default {'on' if planner.commit_baseline else 'off'})",
-    )
-    wall.add_argument(
-        "--min-bed",
-        type=non_negative_float,
-        default=(planner.min_bed_m2 or 0.0) * 1e4,
-        metavar="CM2",
-        help="a stone above the first course and below the top one must offer the next a flat "
-        "bed of this many cm^2 (checked with Filter 1; default 0: off)",
-    )
-    wall.add_argument(
-        "--rebuilt-stand",
-        type=non_negative_float,
-        default=planner.rebuilt_stand_s,
-        metavar="S",
-        help="keep a placement only if the plan so far stands S seconds rebuilt from its "
-        "poses in a fresh world, as drystack verify rebuilds it "
-        f"(default {planner.rebuilt_stand_s:g}; 0: off)",
-    )
-    wall.add_argument(
-        "--shake-commit",
-        type=non_negative_float,
-        default=planner.shake_commit_m * 1000,
-        metavar="MM",
-        help="keep a placement only if the plan so far, rebuilt from its poses, survives the "
-        f"shake test (MM across the wall at {planner.shake_commit_hz:g} Hz for "
-        f"{planner.shake_commit_s:g} s, as drystack verify --shake-mm shakes it; default 0: off)",
-    )
-    wall.add_argument(
-        "--load-test",
-        type=float,
-        default=planner.load_test_weights,
-        metavar="W",
-        help="keep a placement only if the structure holds still while W mean stone weights "
-        "press on the new stone's top, at its centre and toward each side (default 0: off)",
-    )
-    wall.add_argument(
-        "--tilt-test",
-        type=non_negative_float,
-        default=planner.tilt_test_deg,
-        metavar="DEG",
-        help="commit check: the structure must hold still under a base tilt of DEG toward each "
-        f"side (default {planner.tilt_test_deg:g}; 0: off)",
-    )
-    drift_mm = 0.0 if planner.plan_drift_m is None else 1000 * planner.plan_drift_m
-    wall.add_argument(
-        "--plan-drift",
-        type=non_negative_float,
-        default=drift_mm,
-        metavar="MM",
-        help="commit check: no placed stone may lie more than MM mm from its pose in the plan "
-        f"(placed stones creep under new ones; default {drift_mm:g}; 0: off)",
-    )
-    wall.add_argument(
-        "--fresh-stand",
-        type=non_negative_float,
-        default=planner.fresh_stand_s,
-        metavar="S",
-        help="commit check: the wall must also stand S seconds in a world rebuilt from the "
-        "stones' state, as the next placement's candidates see it "
-        f"(default {planner.fresh_stand_s:g}; 0: off)",
-    )
-    wall.add_argument(
-        "--bed-probes",
-        type=non_negative_int,
-        default=planner.bed_probes,
-        metavar="N",
-        help="commit check below the top course: a remaining stone released N times over the "
-        f"new stone's top must come to rest on it at least once (default {planner.bed_probes}: off)",
-    )
-    wall.add_argument(
-        "--level",
-        choices=("on", "off"),
-        default="on" if planner.level_courses else "off",
-        help="lay each course to a line: try the stones whose thickness fills the bed up to the "
-        "course's corner tops first, and take the pose whose top is nearest it (off: random "
-        f"stones and poses, the paper; default {'on' if planner.level_courses else 'off'})",
-    )
-    wall.add_argument(
-        "--course-retries",
-        type=non_negative_int,
-        metavar="N",
-        default=planner.course_retries,
-        help=f"when a course is left with fewer than {planner.min_course_stones} stones, go back "
-        "and plan the course below again, up to N times in all; the best attempt is kept "
-        f"(default {planner.course_retries})",
-    )
-    wall.add_argument(
-        "--max-bed-tilt",
-        type=non_negative_float,
-        metavar="DEG",
-        default=planner.max_bed_tilt_deg,
-        help="below the top course, keep only poses whose thinnest extent stands within DEG of "
-        "vertical (default: any)",
-    )
-    wall.add_argument(
-        "--stone-order",
-        choices=STONE_ORDERS,
-        default=planner.stone_order,
-        help="the stones a placement tries: drawn at random (Algorithm 3) or the broadest "
-        f"first, with --level on still sorted by their fit to the course line (default "
-        f"{planner.stone_order})",
-    )
-    wall.add_argument(
-        "--max-commits",
-        type=positive_int,
-        metavar="N",
-        default=planner.max_commits,
-        help="poses of a stone's filtered set tried, one after another, until the wall stands "
-        f"with one (default {planner.max_commits})",
-    )
-    wall.add_argument(
-        "--support",
-        choices=("contacts", "geometric"),
-        default=planner.support.method,
-        help="support polygon from the engine's contact points (the paper) or from geometry: "
-        f"the stone's surface within 1 mm of the structure (default {planner.support.method})",
-    )
-    wall.add_argument(
-        "--max-trials",
-        type=positive_int,
-        default=planner.max_trials,
-        help="stones tried per placement (Algorithm 3)",
-    )
-    wall.add_argument(
-        "--header-courses",
-        type=course_numbers,
-        default=(),
-        metavar="LIST",
-        help="courses (1 the first, e.g. 1 or 1,3) laid as headers: each stone's longest extent "
-        "across the wall, within 15 deg, whatever --yaw says (default: none)",
-    )
-    wall.add_argument(
-        "--give-up-after",
-        type=positive_int,
-        metavar="K",
-        help="stop a placement once K stones in a row found no feasible pose at all "
-        "(default: never)",
-    )
-    wall.add_argument(
-        "--budget-candidates",
-        type=positive_int,
-        default=planner.max_candidates_per_placement,
-        metavar="N",
-        help="stop a placement's trials after N candidates (default: no budget)",
-    )
-    wall.add_argument(
-        "--budget-seconds",
-        type=positive_float,
-        default=planner.max_seconds_per_placement,
-        metavar="S",
-        help="stop a placement's trials after S seconds (plans then depend on the machine's speed)",
-    )
-    add_physics_rate(wall)
+    add_physics_rate(wall, keep=True)
     wall.add_argument(
         "--workers",
         type=positive_int,
         default=1,
-        help="processes that evaluate each placement's candidates and run the commit checks' "
-        "fresh stand (and with --commit-baseline the structure's own motion) beside the "
-        "planner (the same plan, bit for bit)",
+        help="processes that evaluate each placement's candidates and run commit checks "
+        "beside the planner (the same plan, bit for bit)",
     )
     wall.add_argument("--gif", action="store_true", help="also write wall.gif of the build order")
     wall.add_argument(
@@ -1030,14 +728,19 @@ def build_parser() -> argparse.ArgumentParser:
     )
     wall.add_argument(
         "--variant",
-        default=DEFAULT_WALL_VARIANT,
         metavar="NAME",
-        help=f"how the wall is planned (default {DEFAULT_WALL_VARIANT}; --list-variants lists them); "
-        "the options above but --length, --thickness, --courses, --seed, --physics-hz and "
-        "--workers are the greedy planner's (variants greedy and paper)",
+        help=f"how the wall is planned (default {DEFAULT_WALL_VARIANT}; --list-variants lists them)",
     )
     wall.add_argument(
         "--list-variants", action="store_true", help="list the named wall variants and exit"
+    )
+    wall.add_argument(
+        "--config",
+        metavar="FILE.json",
+        help="settings over the variant's: a JSON object of the planner's settings as a plan "
+        "records them (parameters.planner; fields left out keep the variant's), with 'wall' "
+        "(the target's fields) and, for the greedy planner, 'policy' (hierarchical, relaxed, "
+        "random); or a plan file, whose settings are read so",
     )
     wall.add_argument("--out", metavar="DIR", help="folder for plan.json, wall.png, wall.glb")
     wall.set_defaults(func=cmd_wall)

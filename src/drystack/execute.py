@@ -325,14 +325,9 @@ class ReplanConfig:
     open and closed loop share their denominators (per planned stone, not per stone placed). Measured on the six default walls (4 trials each), every collapse
     of the closed loop without it came at such a fallback.
 
-    With ``relax_filter``, a wall's re-planned pose is chosen by the relaxed hierarchical filter
-    (:class:`~drystack.policies.WallFilter` with ``relax``: where X_F5 is empty, from the last
-    non-empty set before it), since the few candidates around the planned pose seldom pass all
-    five filters. Off by default: on the six default walls, 16 trials each, it re-planned 105
-    placements against 76 and set aside 181 stones against 206, but ended with about as many
-    stones in place (10.16 a wall against 10.04) at more poor placements (0.065 against 0.055),
-    collapses the same (3 executions of 96; ``results/execution-relaxed.md`` against
-    ``results/execution.md``)."""
+    A wall's re-planned pose is chosen by the paper's hierarchical filter
+    (:class:`~drystack.policies.WallFilter`); the relaxed filter, which did not pay here
+    (``results/execution-relaxed.md``), was retired in issue 43 (git tag ``lab-2026-12``)."""
 
     half_size_m: float = 0.006
     grid_step_m: float = 0.006
@@ -347,7 +342,6 @@ class ReplanConfig:
     widen_factor: float = 2.0
     keep_planned: bool = True
     set_aside: bool = True
-    relax_filter: bool = False
 
     def to_json(self) -> dict:
         return asdict(self)
@@ -735,7 +729,6 @@ class _Replanner:
                 feats.top_slope_rad,
                 feats.com,
                 step.role,
-                world_hull,
                 self.flat_tol,
                 self.max_slope,
             )
@@ -745,7 +738,7 @@ class _Replanner:
             course=step.course,
             corner_heights_m=tuple(p.com[2] for p in course if p.role == "corner"),
         )
-        return out, context, WallFilter(relax=self.config.relax_filter)
+        return out, context, WallFilter()
 
     def _stands(self, world, state, body, bodies, fp: FeasiblePose) -> bool:
         """Replay the chosen drop, let the structure stand ``commit_s``; True when no stone

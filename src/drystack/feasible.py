@@ -17,11 +17,11 @@ from __future__ import annotations
 import time
 from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass, field, replace
+from dataclasses import asdict, dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
-from scipy.spatial import ConvexHull, QhullError
+from scipy.spatial import ConvexHull
 from scipy.spatial.transform import Rotation
 
 from drystack.geometry import (
@@ -61,20 +61,6 @@ class FeasibleConfig:
     to the planner's commit checks, which stand the whole structure dynamic (nothing placed
     moves, so ``max_structure_shift_m`` and ``max_structure_rotation_deg`` reject nothing).
 
-    ``screen_factor`` (beyond the paper; 1: off): at each release position, that many times
-    ``orientations_per_position`` orientations are drawn, and of all the run's draws only as many
-    as without the screen are released, those that promise the best support
-    (:func:`support_margins`), so that positions where the structure offers a bed get more of
-    them: where the stone first comes within ``screen_gap_m`` of the structure, its CoM should
-    lie over those points, as a body at rest on supports has it. The structure's height is read
-    off a map of pitch ``screen_grid_m`` for this. Physics still decides each candidate, as in the paper: the screen
-    only chooses which orientations are worth a drop.
-
-    ``reseed`` (beyond the paper): a candidate that came to rest, but too far from where it was
-    released, found a place where the stone stays (it slid or rocked into a nest); it is
-    released once more, at that pose (``clearance_m`` above the structure), as a further
-    candidate. The paper's test then decides, as for any other candidate.
-
     ``release_heights``: how the release height reads the structure under the stone. ``rays``
     casts the engine's rays (about 200 a candidate, some 50-110 us each on the generated
     stones' hulls); ``hulls`` (beyond the paper) intersects vertical lines with the placed
@@ -87,9 +73,8 @@ class FeasibleConfig:
     in a scene of shale stones, 6 mm over the point of a steep pyramid). A release height is
     the highest of some 200 lines under the stone: over a planned wall (150 random releases of
     three stones) they were 0.06 mm lower than the rays' at the median, 1.5 mm lower at worst
-    and at most 0.05 mm higher. Only Algorithm 1's release heights read it; the support screen's
-    height map, the tower planner's local search and execution's corrected releases read the
-    rays.
+    and at most 0.05 mm higher. Only Algorithm 1's release heights read it; the tower planner's
+    local search and execution's corrected releases read the rays.
     """
 
     grid_step_m: float = 0.01
@@ -117,11 +102,15 @@ class FeasibleConfig:
     dynamics: str = "full"
     local_reach_m: float = 0.03
     local_supports: bool = True
-    reseed: bool = False
-    screen_factor: int = 1
-    screen_gap_m: float = 0.004
-    screen_grid_m: float = 0.002
     release_heights: str = "rays"
+
+    RETIRED = {"reseed": False, "screen_factor": 1, "screen_gap_m": 0.004, "screen_grid_m": 0.002}
+    """The settings retired in issue 43 (a release once more where a candidate came to rest,
+    and a screen of the orientations by the support they promise; git tag ``lab-2026-12``),
+    each at the value that turned it off. The records of these settings held them (the wall
+    planner's ``reseed`` alone): :meth:`to_json` still writes them so that the records (a tower
+    run's ``run.json``, the benchmarks' cache names hashed from them) stay what they were, and a
+    settings file may hold them at these values (:func:`~drystack.records.settings_from_json`)."""
 
     STEP_FIELDS = (
         "max_drop_steps",
@@ -132,6 +121,9 @@ class FeasibleConfig:
     )
     """The parameters counted in engine steps (of :attr:`PhysicsConfig.timestep_s
     <drystack.physics.PhysicsConfig.timestep_s>`, 1/240 s by default)."""
+
+    def to_json(self) -> dict:
+        return {**asdict(self), **self.RETIRED}
 
     def at_rate(self, factor: float) -> FeasibleConfig:
         """These settings for an engine stepped ``factor`` times as often: every step count
@@ -161,11 +153,6 @@ class FeasibleConfig:
             raise ValueError(
                 f"unknown release_heights '{self.release_heights}' (choose from rays, hulls)"
             )
-        if self.screen_factor < 1 or self.screen_gap_m < 0 or self.screen_grid_m <= 0:
-            raise ValueError(
-                "screen_factor must be at least 1, screen_gap_m not negative and "
-                "screen_grid_m positive"
-            )
 
 
 def at_engine_rate(config, hz: float, field: str = "feasible"):
@@ -190,10 +177,7 @@ class Region:
     A grid position is where the stone's CoM is released, or, with ``edge`` (``min`` or
     ``max``), where the stone's end toward -x (``min``) or +x (``max``) is: the stone, however
     it is turned, is then released that far from a neighbour (a joint of known width). ``x_step_m``
-    overrides the grid's pitch along x. With ``span_m``, intervals (lo, hi), the stone is
-    released only in orientations in which it spans lo to hi along x for one of them (where the
-    sampler offers them): it then fits the gap it is released into, or its far end misses the
-    joints below (:meth:`~drystack.targets.Wall.bonded`).
+    overrides the grid's pitch along x.
     """
 
     x_min: float
@@ -202,18 +186,10 @@ class Region:
     y_max: float
     edge: str | None = None
     x_step_m: float | None = None
-    span_m: tuple[tuple[float, float], ...] | None = None
 
     def __post_init__(self):
         if self.edge not in (None, "min", "max"):
             raise ValueError(f"unknown region edge '{self.edge}' (choose from min, max)")
-        if self.span_m is not None and (
-            not self.span_m or any(not 0.0 <= lo <= hi for lo, hi in self.span_m)
-        ):
-            raise ValueError(
-                f"a region's spans are intervals (lo, hi), 0 <= lo <= hi, m; got {self.span_m} "
-                "(None: any length)"
-            )
 
     def grid(self, step_m: float) -> np.ndarray:
         """(n, 2) positions on a grid of pitch ``step_m`` (along x, the region's own if it has
@@ -552,17 +528,11 @@ def release_poses(
     """
     grid = region.grid(config.grid_step_m)
     n = config.orientations_per_position
-    drawn = n * config.screen_factor
-    rotations = _sample(rng, stone, len(grid) * drawn, config, region.span_m)
-    xy = np.repeat(grid, drawn, axis=0)
+    rotations = SAMPLERS[config.sampler](rng, stone, len(grid) * n, config)
+    xy = np.repeat(grid, n, axis=0)
     if region.edge is not None:  # grid x is where the turned stone's end goes, not its CoM
         lo, hi = _x_extents(rotations, np.vstack(stone.parts))
         xy[:, 0] -= lo if region.edge == "min" else hi
-    if drawn > n:
-        margin = support_margins(world, stone, xy, rotations, config)
-        # the best len(grid) * n draws of the run (ties: the first drawn), in draw order
-        keep = np.sort(np.argsort(-margin, kind="stable")[: len(grid) * n])
-        rotations, xy = rotations[keep], xy[keep]
     heights = _release_heights(world, config)
     return [
         release_pose(world, stone, xy[k], rotations[k], config.clearance_m, heights)
@@ -575,44 +545,6 @@ def _x_extents(rotations: Rotation, points: np.ndarray) -> tuple[np.ndarray, np.
     ``apply`` each: a batched product rounds differently, and release poses must not change)."""
     x = np.array([r.apply(points)[:, 0] for r in rotations])
     return x.min(axis=1), x.max(axis=1)
-
-
-SPAN_DRAWS = 16
-"""How many times a sampler is drawn for orientations whose span along x fits a region's."""
-
-
-def _sample(
-    rng: np.random.Generator,
-    stone: Stone,
-    count: int,
-    config: FeasibleConfig,
-    span_m: tuple[tuple[float, float], ...] | None,
-) -> Rotation:
-    """``count`` orientations from the run's sampler; with ``span_m``, those of up to
-    :data:`SPAN_DRAWS` draws whose extent along x lies in one of its intervals, in the order
-    drawn, topped up with the nearest misses if too few do (always ``count``, the same for the
-    same rng)."""
-    sampler = SAMPLERS[config.sampler]
-    if span_m is None:
-        return sampler(rng, stone, count, config)
-    hull = np.vstack(stone.parts)
-    lo, hi = np.array(span_m, dtype=float).T[:, None, :]  # (1, k) each
-    kept: list[Rotation] = []
-    misses: list[tuple[float, int, Rotation]] = []
-    for draw in range(SPAN_DRAWS):
-        r = sampler(rng, stone, count, config)
-        x_lo, x_hi = _x_extents(r, hull)
-        span = (x_hi - x_lo)[:, None]
-        miss = (np.maximum(lo - span, 0.0) + np.maximum(span - hi, 0.0)).min(axis=1)
-        for k in range(count):
-            if miss[k] == 0.0:
-                kept.append(r[k])
-            else:
-                misses.append((float(miss[k]), draw * count + k, r[k]))
-        if len(kept) >= count:
-            break
-    kept += [m[2] for m in sorted(misses, key=lambda m: m[:2])[: max(0, count - len(kept))]]
-    return Rotation.concatenate(kept[:count])
 
 
 def release_pose(
@@ -705,87 +637,6 @@ def _part_planes(stone: Stone) -> list[tuple[np.ndarray, np.ndarray, np.ndarray]
     return planes
 
 
-def support_margins(
-    world: World, stone: Stone, xy: np.ndarray, rotations: Rotation, config: FeasibleConfig
-) -> np.ndarray:
-    """How well the stone, turned by each of ``rotations`` and released over the CoM positions
-    ``xy`` (n, 2), would be supported where it first meets the structure, m: the signed
-    distance of its CoM from the edge of the convex hull (in plan) of its lower surface's points
-    that come within ``config.screen_gap_m`` of the structure once its lowest point touches;
-    positive inside (a stone whose CoM lies over its supports stays, one beside them tips),
-    negative outside, -inf where fewer than three such points span an area.
-
-    The structure's height under each point is read, bilinearly, off a map of pitch
-    ``config.screen_grid_m`` over all the points (:meth:`~drystack.physics.World.heights`,
-    one ray per node). Must be called with the stone parked."""
-    xy = np.asarray(xy, dtype=float).reshape(-1, 2)
-    probe = _support_probe(stone)
-    local = [r.apply(probe) for r in rotations]
-    local = [p[p[:, 2] <= np.median(p[:, 2])] for p in local]
-    pts = [p[:, :2] + c for p, c in zip(local, xy)]
-    heights = _HeightMap(world, np.vstack(pts), config.screen_grid_m)
-    out = np.full(len(xy), -np.inf)
-    for k, (p, q) in enumerate(zip(local, pts)):
-        below = heights(q)
-        gap = p[:, 2] - below  # up to the release height, which only shifts it
-        near = q[gap <= gap.min() + config.screen_gap_m]
-        out[k] = _hull_margin(xy[k], near)
-    return out
-
-
-def _support_probe(stone: Stone, count: int = 512) -> np.ndarray:
-    """Points spread evenly (by area) over the stone's surface, and its hull's vertices, stone
-    frame; the same for the same stone (a fixed seed), cached."""
-    cached = _PROBES.get(stone.content_hash)
-    if cached is None:
-        import trimesh
-
-        points, _ = trimesh.sample.sample_surface(stone.mesh, count, seed=0)
-        cached = np.vstack([np.vstack(stone.parts), points])
-        _PROBES[stone.content_hash] = cached
-    return cached
-
-
-_PROBES: dict[str, np.ndarray] = {}
-
-
-class _HeightMap:
-    """The structure's height on a grid of pitch ``step_m`` over the points ``xy`` (n, 2),
-    bilinearly interpolated."""
-
-    def __init__(self, world: World, xy: np.ndarray, step_m: float):
-        lo = np.floor(xy.min(axis=0) / step_m) * step_m
-        hi = xy.max(axis=0)
-        nx, ny = (np.ceil((hi - lo) / step_m + 1e-9).astype(int) + 2).tolist()
-        gx = lo[0] + step_m * np.arange(nx)
-        gy = lo[1] + step_m * np.arange(ny)
-        nodes = np.stack(np.meshgrid(gx, gy, indexing="ij"), axis=-1).reshape(-1, 2)
-        self.z = world.heights(nodes).reshape(nx, ny)
-        self.lo, self.step = lo, step_m
-
-    def __call__(self, xy: np.ndarray) -> np.ndarray:
-        u = (xy - self.lo) / self.step
-        i = np.clip(np.floor(u).astype(int), 0, np.array(self.z.shape) - 2)
-        f = np.clip(u - i, 0.0, 1.0)
-        z = self.z
-        a = z[i[:, 0], i[:, 1]] * (1 - f[:, 1]) + z[i[:, 0], i[:, 1] + 1] * f[:, 1]
-        b = z[i[:, 0] + 1, i[:, 1]] * (1 - f[:, 1]) + z[i[:, 0] + 1, i[:, 1] + 1] * f[:, 1]
-        return a * (1 - f[:, 0]) + b * f[:, 0]
-
-
-def _hull_margin(point: np.ndarray, points: np.ndarray) -> float:
-    """Signed distance (m) of ``point`` (2,) from the edge of the convex hull of ``points``
-    (m, 2): positive inside; -inf for fewer than three points or a hull of no area."""
-    if len(points) < 3:
-        return -np.inf
-    try:
-        hull = ConvexHull(points)
-    except QhullError:
-        return -np.inf
-    # rows [a, b, c] with a x + b y + c <= 0 inside, (a, b) unit
-    return float(-np.max(hull.equations @ np.append(point, 1.0)))
-
-
 def _surface_probe(stone: Stone, count: int = 384) -> np.ndarray:
     """About ``count`` points of the stone's surface (hull vertices first), stone frame."""
     hull = np.vstack(stone.parts)
@@ -818,19 +669,6 @@ def feasible_poses(
     if releases is not None and releases < len(starts):
         starts = [starts[i] for i in np.sort(rng.choice(len(starts), releases, replace=False))]
     run = evaluate_starts(world, stone, starts, config, progress, pool)
-    if config.reseed and run.settled:
-        heights = _release_heights(world, config)
-        again = [
-            release_pose(world, stone, p.p[:2], p.rotation, config.clearance_m, heights)
-            for _, p in run.settled
-        ]
-        second = evaluate_starts(world, stone, again, config, pool=pool)
-        offset = len(run.starts)
-        run.poses += [replace(p, index=p.index + offset) for p in second.poses]
-        run.settled += [(i + offset, p) for i, p in second.settled]
-        run.starts += second.starts
-        run.reasons += second.reasons
-        run.steps += second.steps
     run.seconds = time.perf_counter() - t0
     return run
 

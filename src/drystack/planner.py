@@ -28,13 +28,13 @@ from drystack.feasible import (
 )
 from drystack.features import pose_features
 from drystack.geometry import Pose, rotation_angle, translation_distance
-from drystack.physics import PhysicsConfig, Snapshot, World, within
+from drystack.physics import PhysicsConfig, World, within
 from drystack.plan import Plan, Step
 from drystack.policies import WALL_FILTERS, Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone, check_stone_order
 from drystack.support import SupportConfig
-from drystack.targets import PlacedStone, Wall, supporters
-from drystack.verify import shake, verify
+from drystack.targets import PlacedStone, Wall
+from drystack.verify import shake
 
 if TYPE_CHECKING:
     from drystack.parallel import CandidatePool
@@ -53,18 +53,14 @@ class PlannerConfig:
 
     Beyond the paper, a chosen pose is committed only if the whole structure then stands for
     ``commit_seconds`` with no stone moving more than ``commit_tolerance_m`` (stones that pass
-    the feasible test can still creep off over seconds), survives a base tilt of
-    ``tilt_test_deg`` and carries a load: ``load_test_weights`` times the mean stone's weight
-    pressed down on the new stone's top for ``load_test_s``, in turn at its centre and at
-    ``load_test_offset`` of its half extents toward each side (as a mason presses on a stone
-    to see whether it rocks; a stone that stands alone but tips under the next course's stone
-    starves the courses above it). Else up to ``max_commits`` poses of the filtered set are
-    tried. ``load_test_weights = 0`` (the default) turns the load test off: with 1.5 it built
-    fewer stones into the default wall (3.5 / 2.0 / 1.5 / 0.2 per course over seeds 1-4, against
-    3.5 / 2.8 / 3.0 / 0.2 without (``results/wall-load-test.md``, planned before f1efc94 with
-    reseeding on; ``results/wall-contacts.md``), and trying up to 50 poses instead of 3 did not
-    mend that (4 / 3 / 0 / 0 and 2 / 2 / 1 / 1 on seeds 1-2, ``drystack wall --load-test 1.5
-    --max-commits 50``).
+    the feasible test can still creep off over seconds) and survives a base tilt of
+    ``tilt_test_deg``; else up to ``max_commits`` poses of the filtered set are tried.
+
+    The options that did not pay (a load test, bed probes, beds and bed tilts asked of upper
+    courses, releases centred on the bed below, stones kept for the top course, a limit on how
+    far a middle's top dips, quoins, a rebuilt-plan stand check, going back a course) were
+    retired in issue 43; they, and their measurements, are in git tag ``lab-2026-12``
+    (``docs/walls-greedy.md``).
 
     The structure must also stand ``fresh_stand_s`` in a fresh copy of the world
     (``fresh``; 0: no such check): each placement's candidates run in a world rebuilt from the
@@ -81,14 +77,8 @@ class PlannerConfig:
     walls of seeds 1-4 that failed verify had crept 4.1 and 8.6 mm while planned, those that
     passed at most 1.8 mm; with it all four verify).
 
-    With ``bed_probes`` > 0, a stone below the top course must also bear the next course
-    (``bed``): a remaining stone of median mass, released ``bed_probes`` times as Algorithm 1's
-    candidates over the new stone's top (within ``bed_probe_reach_m`` of its CoM along the
-    wall), must come to rest on it at least once, since a bed no stone stays on is where the
-    next course starves. Off by default: with 12 probes, seeds 3-4 of the default wall got
-    4 / 4 / 4 / 0 and 4 / 3 / 1 / 1 stones per course against 5 / 4 / 4 / 0 and 5 / 3 / 1 / 0
-    without. Failed commit checks are recorded per trial under ``failed_checks`` (``stand``,
-    ``tilt``, ``load``, ``fresh``, ``drift``, ``rebuilt``, ``shake``, ``bed``).
+    Failed commit checks are recorded per trial under ``failed_checks`` (``stand``, ``tilt``,
+    ``fresh``, ``drift``, ``shake``).
 
     With ``shake_commit_m`` > 0 (beyond the paper; the wall's counterpart of the tower method's
     verified placements), the plan so far, rebuilt from its poses, must also survive the shake
@@ -123,86 +113,6 @@ class PlannerConfig:
     the fresh check) tried the same few stones first in every placement, stones that failed
     Filters 3-4 every time, and built 4 / 2 / 1 / 0 and 2 / 3 / 3 / 1 stones per course.
 
-    With ``centre_on_bed`` (beyond the paper; off by default) a placement above the first
-    course releases its stones over the middle of the bed below (the course below's stones
-    under the region, the middles of their extents across the wall) instead of the wall's axis.
-    Traced on seed 1 with tight joints: the third course's stones lay up to 15 mm off the axis
-    and the fourth's, released over it, slid off the far face. With it seeds 1-4 of the
-    default wall built 4.8 / 3.8 / 3.0 / 1.0 stones per course (seed 1 complete), all
-    verifying, against 4.75 / 4.25 / 2.25 / 0.25; off by default, since over seeds 1-6 it
-    built 4.5 / 4.0 / 2.7 / 1.0 against 4.5 / 4.3 / 2.2 / 0.8, and seed 6 failed verify
-    (``results/wall-bedcentred.md``, ``results/wall.md``).
-
-    With ``min_bed_m2`` (beyond the paper; None: off), a stone above the first course and below
-    the top one must also offer the course above a bed of at least that area
-    (:func:`~drystack.features.bed_area`, the flat part of its top), checked with Filter 1: the
-    default wall's third courses were chunky stones set on edge, whose ridged tops (0.8-4 cm^2
-    of bed but one of 8, against 5-32 cm^2 in the courses below, seed 3) the fourth course's
-    stones slid off, thin slabs included. Asked of the first course too (5 cm^2), seed 4 laid a
-    thin slab as a corner, and Filter 4 (middles lower than the corners) then left no middle
-    stone: 2 stones in that course. Off by default: with 5 cm^2 (and the rebuilt check below)
-    seeds 1 and 4 built 5 4 2 0 and 5 4 3 0 against 5 4 1 0 and 5 4 1 0 without, and with
-    ``centre_on_bed`` too seeds 1, 3, 4 built 5 4 4 1, 5 4 0 2, 5 4 2 1 against 5 4 4 3,
-    5 4 1 0, 5 2 3 1 with ``centre_on_bed`` alone: the beds are not what starves the fourth
-    course; traced on seed 4, its candidates knock the second-course corner under them off the
-    wall (68 of 72 released over it fall with the placed stones dynamic, 41 with them frozen,
-    measured before frozen stones were made to stop).
-
-    With ``rebuilt_stand_s`` > 0 (beyond the paper; 0: off), a commit also fails
-    (``rebuilt``) unless the plan so far, the new stone included, stands when rebuilt from its
-    poses alone as ``drystack verify`` rebuilds it (:func:`~drystack.verify.rebuild`): for
-    ``rebuilt_stand_s`` with no stone more than ``rebuilt_tolerance_m`` from its planned pose.
-    The fresh check rebuilds the world from the stones' state, which has crept up to
-    ``plan_drift_m`` from the plan; with beds required (``min_bed_m2`` 5 cm^2 in every course
-    below the top, seed 1) a third-course stone that passed every check fell 9 cm when the
-    plan was rebuilt (``drystack verify`` failed; rebuilt to that stone, the plan moves 87 mm
-    in 2 s, to the stone before it 2.5 mm). Off by default: of the five walls planned with it
-    (and ``min_bed_m2``), four never failed it; on seed 3 (with ``centre_on_bed``) it failed 25
-    commits, and the third course got no stone (5 4 0 2). Two seconds do not catch every
-    marginal stone: the last stone of seed 6 with ``centre_on_bed`` stands 2 s rebuilt and
-    falls between 2 and 5 s. It costs about 1 s per commit.
-
-    With ``course_retries`` > 0 (beyond the paper; 0: off), a course above the first left with
-    fewer than ``min_course_stones`` stones sends the planner back: the world and the plan are
-    restored as they were before the course below was begun, and both are planned again (the
-    random stream goes on, so other stones and poses are drawn), up to ``course_retries`` times
-    in all. The course planned again is kept as it comes; once the course above it is planned on
-    it, the wall up to there is compared with the best attempt at that course so far (by its
-    stones counted up to ``min_course_stones`` a course, then all its stones), and goes back to
-    that attempt if it is worse. Each retry is recorded in the plan's metrics
-    (``course_retries``: the course planned again, the stones per course of the attempt that
-    sent the planner back, and whether that attempt was kept); the placements of abandoned
-    attempts stay in ``placements``. What starves the top course is the beds the one below
-    leaves, and they show as dead ends only once the course above is tried on them. Off by
-    default. Measured with an earlier rule (commit a8747bd) that judged the course planned again
-    by itself, and so mostly planned only the short course again on the same bed: with 3 retries
-    seeds 1 and 3 of the default wall built 5 / 4 / 4 / 2 and 5 / 4 / 5 / 1 stones per course,
-    both verifying, against 5 / 4 / 1 / 0 and 5 / 4 / 5 / 1 without, in 4307 and 4154 s (two
-    walls planned at a time, the machine losing two thirds of its CPU time to steal;
-    ``results/wall-retries3-a8747bd.md``) against 1095 and 1145 s without (``results/wall.md``,
-    an earlier session): on seed 3 the third course was planned again three times (4 stones
-    each, against 5, so the first attempt was restored each time) and the fourth got 1, 0, 0 and
-    0 stones on the first. With the rule above and one retry, seeds 1 and 3 built 5 / 4 / 3 / 0
-    and 5 / 4 / 5 / 1 (``results/wall-retries1.md``).
-
-    With ``max_bed_tilt_deg`` (beyond the paper; None: off), a stone below the top course is
-    kept only in poses whose thinnest extent stands within that angle of vertical
-    (:func:`bed_tilt_deg`), before Filter 1: the default wall's third courses were chunky stones
-    settled on edge, whose ridged tops Filter 1 reads as flat (the up-facing faces' normals of
-    a ridge average to vertical) and the fourth course's stones fall off. Off by default: with
-    20 deg seeds 1 and 3 built 4 / 5 / 1 / 0 and 5 / 4 / 1 / 0 stones per course against
-    5 / 4 / 1 / 0 and 5 / 4 / 5 / 1 without (``results/wall-tilt20.md``): the third course
-    then got one stone.
-
-    With ``reserve_top_stones`` k > 0 (beyond the paper; 0: off), the top course's stones are
-    kept for it: of the flatter half of the set (by middle over smallest extent), the k of the
-    largest footprint (largest times middle extent) are not tried below the top course (unless
-    no other stone is left), as a mason keeps broad flat stones for the coping. Off by default:
-    with 4, seeds 1 and 4 of the default wall built 4 / 4 / 0 / 0 and 5 / 3 / 1 / 0 (the latter
-    failing verify) against 5 / 4 / 4 / 0 and 5 / 4 / 1 / 1 without (``results/wall-reserve4.md``):
-    the generated shale stones are chunky (middle over smallest extent 1.0-2.6), and the four
-    kept back were among those the third course needed.
-
     With ``stone_order`` ``broad-first`` (beyond the paper; ``random``: Algorithm 3), the
     ``max_trials`` stones a placement tries are the broadest remaining ones
     (:attr:`~drystack.stones.Stone.footprint_m2`), still sorted by their fit to the course line
@@ -223,9 +133,8 @@ class PlannerConfig:
     4.0 / 2.7 / 0.8 stones per course, none complete, against 4.5 / 4.3 / 3.2 / 1.3 and 2 of 6
     complete without (``results/wall-reseat.md``). The stones are put back without being
     simulated there (a neighbour that crept under a stone may leave it a little off its bed):
-    the next candidates' disturbance check measures against that structure, and
-    ``rebuilt_stand_s`` checks that it stands. The metrics record the farthest a stone was put
-    back (``max_reseated_m``).
+    the next candidates' disturbance check measures against that structure. The metrics record
+    the farthest a stone was put back (``max_reseated_m``).
 
     ``tilt_test_deg`` at 1.5 instead of 3 did not feed the top course either, though at 3 deg the tilt
     test rejects most of the poses chosen for it (seed 1: all 23): seeds 1, 4 and 5 built 5 / 3 / 1 /
@@ -245,18 +154,6 @@ class PlannerConfig:
     stones and all 10 verifying, 5.5x faster than the paper's settings (10.7 stones, 9 of 10;
     ``results/speed-walls.md``). Off by default.
 
-    With ``max_dip_m`` (beyond the paper; None: off) and ``level_courses``, Filter 4 also drops
-    a middle stone's poses (below the top course) whose top lies more than ``max_dip_m`` below
-    the course's line: of the third-course middles of the fastest settings' ten default walls,
-    half had their tops 16 mm or more below their corners' (the first two courses' at most 15
-    mm), and a top course released over such a wall (seed 1 of the header walls, its third
-    course full) found 3 of 162 and 6 of 378 candidates staying: the rest fell off, 12 cm down
-    to the ground, most across the wall. Off by default: with 10 mm the same ten walls built
-    3.8 / 3.6 / 2.0 / 0.4 stones per course against 4.1 / 4.0 / 3.1 / 0.7 (9 of 10 verifying
-    against 10; ``benchmarks/speed.py``, setting ``dip 10 mm``): a middle that may not dip is
-    a middle not laid, in the first courses too. Like the rest of Filter 4 it does not apply in
-    a course with no corner stone placed.
-
     With ``header_courses`` (beyond the paper; empty: off) the courses named (0 the first) are
     laid as headers: their stones are released with the longest extent within
     :data:`HEADER_YAW_SPREAD_DEG` of across the wall (:meth:`feasible_for`; narrower if the
@@ -270,22 +167,6 @@ class PlannerConfig:
     verifying, and the first and third courses 4.8 / 4.2 / 2.5 / 0.4 with 9 of 10 (a one-off run
     of the same settings). Off by default: the demo wall (seed 3, the default settings) built
     5 / 4 / 4 / 1 with it against 5 / 4 / 4 / 3 without.
-
-    With ``quoins`` (beyond the paper; off by default) the corner stones are laid as masons
-    lay quoins, long and short: across the wall (within :data:`HEADER_YAW_SPREAD_DEG`) in the
-    first, third, ... course and along it in the others (:meth:`feasible_for`), so that a
-    corner's inner end, and the joint after it, does not lie over the one below: laid tight,
-    every corner starts at the wall's end, and with any yaw the demo wall's joint after its
-    left corner lay within 4 mm of the one below in every course. Over the ten default walls
-    of ``benchmarks/speed.py`` with the footing of headers (``first course headers,
-    quoins``), 12 of 54 joints lay 2 cm or more from the nearest joint below, against 4 of 54
-    without, with 4.8 / 3.9 / 3.1 / 1.0 stones per course against 4.8 / 4.2 / 2.6 / 1.3 (9 of
-    10 verifying either way); without the footing 7 of 46 against 5 of 46, 4.8 / 3.8 / 2.5 /
-    0.6 against 4.1 / 4.0 / 2.3 / 0.9 (10 of 10 either way; ``results/speed-walls-quoins.md``).
-    With the default settings seeds 1-4 built 4.2 / 3.2 / 3.2 / 0.8 stones per course, 3 of 4
-    verifying, 2 of 19 joints broken by 2 cm, against 4.75 / 4.25 / 3.0 / 1.75 and 4 of 4
-    without (``results/wall-quoins.md``): the generated stones' lengths across and along the
-    wall differ by about 2 cm, not the half stone of a mason's quoin.
 
     With ``commit_baseline`` (beyond the paper; off by default) the commit's stand, tilt, fresh
     and drift checks judge what the new stone changes: each placed stone may move as much more
@@ -318,58 +199,67 @@ class PlannerConfig:
     commit_tolerance_m: float = 0.003
     fresh_stand_s: float = 2.0
     plan_drift_m: float | None = 0.003
-    bed_probes: int = 0
-    bed_probe_reach_m: float = 0.015
     max_commits: int = 3
-    load_test_weights: float = 0.0
-    load_test_s: float = 0.25
-    load_test_offset: float = 0.35
     max_candidates_per_placement: int | None = None
     max_seconds_per_placement: float | None = None
     max_empty_trials: int | None = None
     level_courses: bool = True
     fit_bin_m: float = 0.002
     bed_margin_m: float = 0.02
-    centre_on_bed: bool = False
-    min_bed_m2: float | None = None
-    rebuilt_stand_s: float = 0.0
-    rebuilt_tolerance_m: float = 0.005
     shake_commit_m: float = 0.0
     shake_commit_hz: float = 2.0
     shake_commit_s: float = 5.0
     shake_commit_tolerance_m: float = 0.01
-    min_course_stones: int = 3
-    course_retries: int = 0
-    max_bed_tilt_deg: float | None = None
-    reserve_top_stones: int = 0
     stone_order: str = "random"
     reseat: bool = False
-    max_dip_m: float | None = None
     header_courses: tuple[int, ...] = ()
-    quoins: bool = False
     commit_baseline: bool = False
+
+    RETIRED = {
+        "bed_probes": 0,
+        "bed_probe_reach_m": 0.015,
+        "load_test_weights": 0.0,
+        "load_test_s": 0.25,
+        "load_test_offset": 0.35,
+        "centre_on_bed": False,
+        "min_bed_m2": None,
+        "rebuilt_stand_s": 0.0,
+        "rebuilt_tolerance_m": 0.005,
+        "course_retries": 0,
+        "min_course_stones": 3,
+        "max_bed_tilt_deg": None,
+        "reserve_top_stones": 0,
+        "max_dip_m": None,
+        "quoins": False,
+    }
+    """The settings retired in issue 43 (git tag ``lab-2026-12``), each at the value that
+    turned it off: a settings file may hold any of them at that value
+    (:func:`~drystack.records.settings_from_json`)."""
+    RETIRED_RECORDED = (
+        "bed_probes",
+        "bed_probe_reach_m",
+        "load_test_weights",
+        "load_test_s",
+        "load_test_offset",
+        "centre_on_bed",
+    )
+    """The retired settings every plan recorded: :meth:`to_json` still writes them, at their
+    values off, so that the record of the settings that remain (and the benchmarks' cache names
+    hashed from it) stays what it was."""
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
-        if self.max_dip_m is not None and not self.max_dip_m >= 0:
-            raise ValueError("max_dip_m must be a length of 0 or more")
         if any(not isinstance(c, int) or c < 0 for c in self.header_courses):
             raise ValueError("header_courses: course indices, 0 for the first")
 
-    def feasible_for(self, course: int, role: str = "middle") -> FeasibleConfig:
-        """Algorithm 1's settings for a placement of ``role`` in ``course`` (0: the first):
-        those of :attr:`feasible`, with a header course's stones turned across the wall, and
-        with ``quoins`` a corner stone turned across the wall in the first, third, ...
-        course and along it in the others."""
-        if course in self.header_courses or (self.quoins and role == "corner" and course % 2 == 0):
-            yaw = 90.0
-        elif self.quoins and role == "corner":
-            yaw = 0.0
-        else:
+    def feasible_for(self, course: int) -> FeasibleConfig:
+        """Algorithm 1's settings for a placement in ``course`` (0: the first): those of
+        :attr:`feasible`, with a header course's stones turned across the wall."""
+        if course not in self.header_courses:
             return self.feasible
         return replace(
             self.feasible,
-            flat_yaw_deg=yaw,
+            flat_yaw_deg=90.0,
             flat_yaw_spread_deg=min(self.feasible.flat_yaw_spread_deg, HEADER_YAW_SPREAD_DEG),
         )
 
@@ -380,42 +270,29 @@ class PlannerConfig:
 
     def to_json(self) -> dict:
         d = asdict(self)
-        # options added later and left off are not recorded, as before they existed: the
-        # settings' record (and the benchmarks' cache names hashed from it) stay those of
-        # plans made without them
-        if d["min_bed_m2"] is None:
-            del d["min_bed_m2"]
-        if d["rebuilt_stand_s"] == 0:
-            del d["rebuilt_stand_s"], d["rebuilt_tolerance_m"]
+        # options added later and left off are not recorded, as before they existed, and the
+        # retired ones that every plan recorded are, at their values off: the settings' record
+        # (and the benchmarks' cache names hashed from it) stay those of plans made before
+        d |= {k: self.RETIRED[k] for k in self.RETIRED_RECORDED}
         if d["shake_commit_m"] == 0:
             for k in ("m", "hz", "s", "tolerance_m"):
                 del d[f"shake_commit_{k}"]
-        if d["course_retries"] == 0:
-            del d["course_retries"], d["min_course_stones"]
-        if d["max_bed_tilt_deg"] is None:
-            del d["max_bed_tilt_deg"]
-        if d["reserve_top_stones"] == 0:
-            del d["reserve_top_stones"]
         if d["stone_order"] == "random":
             del d["stone_order"]
         if not d["reseat"]:
             del d["reseat"]
         if d["max_empty_trials"] is None:
             del d["max_empty_trials"]
-        if d["max_dip_m"] is None:
-            del d["max_dip_m"]
         if not d["header_courses"]:
             del d["header_courses"]
-        if not d["quoins"]:
-            del d["quoins"]
         if not d["commit_baseline"]:
             del d["commit_baseline"]
         d["physics"] = self.physics.to_json()
+        d["feasible"] = self.feasible.to_json()
         if d["feasible"]["release_heights"] == "rays":
             del d["feasible"]["release_heights"]
-        if d["feasible"]["screen_factor"] == 1:
-            for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):
-                del d["feasible"][k]
+        for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):  # recorded only when on
+            del d["feasible"][k]
         return d
 
 
@@ -433,18 +310,6 @@ class PlacementRecord:
     line_m: float | None = None
     need_m: float | None = None
     span_m: float | None = None
-
-
-@dataclass(frozen=True)
-class _Saved:
-    """The planner's state at one moment, to go back to: the world's stones, what is placed,
-    the steps, the stones left, and where each course so far began."""
-
-    snapshot: Snapshot
-    placed: dict
-    steps: list
-    remaining: list
-    starts: dict
 
 
 class WallPlanner:
@@ -477,8 +342,6 @@ class WallPlanner:
         self.rng = np.random.default_rng(seed)
         self.records: list[PlacementRecord] = []
         self._bare: BareMotion | None = None
-        self._mean_mass_kg = float(np.mean([s.mass_kg for s in stones]))
-        self.reserved = reserved_for_top(stones, config.reserve_top_stones)
 
     # -- Algorithm 2 --------------------------------------------------------------------------
 
@@ -520,8 +383,6 @@ class WallPlanner:
             "planning_seconds": seconds,
             "seconds_per_stone": seconds / max(1, len(self.steps)),
             "placements_attempted": len(self.records),
-            # each time the planner went back a course: which, and the attempt it left
-            "course_retries": self.retries,
             "placements_failed": sum(r.step is None for r in self.records),
             "trials": len(trials),
             "candidates": sum(t["candidates"] for t in trials),
@@ -534,8 +395,7 @@ class WallPlanner:
             # (with reseat the stones end where the plan puts them, so the settling above is
             # nil; what they crept is what reseating undid)
             **({"max_reseated_m": self.reseated_m} if self.config.reseat else {}),
-            # every call of Algorithm 3, those of attempts given up by going back a course
-            # included: per trial, the stone and what became of its candidates
+            # every call of Algorithm 3: per trial, the stone and what became of its candidates
             "placements": [
                 {
                     "course": r.course,
@@ -567,44 +427,12 @@ class WallPlanner:
         )
 
     def _plan_courses(self, expected: int) -> None:
-        """Algorithm 2's courses, going back a course when one is left short (see
-        :class:`PlannerConfig`, ``course_retries``)."""
-        cfg, wall = self.config, self.wall
-        budget = cfg.course_retries
-        self.starts: dict[int, _Saved] = {}
-        best: dict[int, tuple[tuple[int, int], _Saved]] = {}
-        self.retries: list[dict] = []
+        """Algorithm 2's courses, up to the first that gets no stone."""
         self.reseated_m = 0.0  # with reseat: the farthest a stone was put back (m)
-        course = 0
-        pending: int | None = None  # the course whose shortness sent the planner back
-        while course < wall.courses:
-            self.starts[course] = self._save()
+        for course in range(self.wall.courses):
             self._plan_course(course, expected)
-            attempt = [len(self._course(c)) for c in range(course + 1)]
-            kept = True
-            # A course planned again because the one above was short is kept as it comes: it
-            # is judged with the course above it, once that is planned on it.
-            if pending is None or course >= pending:
-                score = self._score(attempt)
-                if course in best and best[course][0] > score:
-                    self._restore(best[course][1])  # an earlier attempt did better
-                    kept = False
-                elif course not in best or score > best[course][0]:
-                    best[course] = (score, self._save())
-                pending = None
-            n = len(self._course(course))
-            if 0 < course and n < cfg.min_course_stones and budget > 0:
-                budget -= 1
-                self.retries.append(
-                    {"course": course - 1, "stones_per_course": attempt, "attempt_kept": kept}
-                )
-                pending = course if pending is None else max(pending, course)
-                self._restore(self.starts[course - 1])
-                course -= 1
-                continue
-            if n == 0:
+            if not self._course(course):
                 break  # a course with no stone: nothing to lay the next one on
-            course += 1
 
     def _plan_course(self, course: int, expected: int) -> None:
         """One course of Algorithm 2: its two corners, then the middle until no gap is left."""
@@ -635,29 +463,6 @@ class WallPlanner:
             ):
                 blocked.append(gaps[0])
 
-    def _score(self, per_course: list[int]) -> tuple[int, int]:
-        """How good a wall of ``per_course`` stones per course is: its stones counted up to
-        ``min_course_stones`` a course, then all its stones."""
-        return sum(min(n, self.config.min_course_stones) for n in per_course), sum(per_course)
-
-    def _save(self) -> _Saved:
-        return _Saved(
-            self.world.snapshot(),
-            dict(self.placed),
-            list(self.steps),
-            list(self.remaining),
-            dict(self.starts),
-        )
-
-    def _restore(self, saved: _Saved) -> None:
-        """The world and the plan as they were when ``saved`` was taken (the random stream
-        goes on: what is planned again differs)."""
-        self.world.restore(saved.snapshot)
-        self.placed = dict(saved.placed)
-        self.steps = list(saved.steps)
-        self.remaining = list(saved.remaining)
-        self.starts = dict(saved.starts)
-
     def _expected_stones(self) -> int:
         mean_len = float(np.mean([s.extents_m[0] for s in self.stones]))
         per = max(2, int(round(self.wall.length_m / mean_len)))
@@ -681,22 +486,6 @@ class WallPlanner:
         if region.edge == "min":
             return replace(region, x_max=region.x_max + length, edge=None)
         return replace(region, x_min=region.x_min - length, edge=None)
-
-    def _centred_on_bed(self, course: int, region: Region, over: Region) -> Region:
-        """``region`` moved across the wall to the middle of the bed under ``over``: the mean
-        of the middles of the y-extents of the course below's stones that reach into it (kept
-        inside the wall). Stones below lie off the wall's axis by up to 15 mm; released over
-        the axis, a stone hangs over the bed's edge by as much."""
-        mids = []
-        for b, p in self.placed.items():
-            if p.course == course - 1 and p.x_range[0] < over.x_max and p.x_range[1] > over.x_min:
-                y = self._hull(b)[:, 1]
-                mids.append(0.5 * (float(y.min()) + float(y.max())))
-        if not mids:
-            return region
-        room = 0.5 * self.wall.thickness_m - 0.5 * (region.y_max - region.y_min)
-        shift = float(np.clip(np.mean(mids) - 0.5 * (region.y_min + region.y_max), -room, room))
-        return replace(region, y_min=region.y_min + shift, y_max=region.y_max + shift)
 
     def _bed_height(self, course: int, region: Region) -> float:
         """The highest point (m; 0 on the ground) of the courses below ``course`` within
@@ -746,39 +535,17 @@ class WallPlanner:
         record = PlacementRecord(course, role)
         self.records.append(record)
         self._bare = None  # the structure's own motion, measured at the first commit
-        bond = None
-        if course > 0:
-            bonded = self.wall.bonded(region, self._course(course - 1), role)
-            if bonded is not region:
-                region = bonded
-                bond = region.span_m
         over = self._lies_over(region)
-        if self.config.centre_on_bed and course > 0:
-            region = self._centred_on_bed(course, region, over)
         line = self._course_line(course, over) if self.config.level_courses else None
         context = PlacementContext(
             role=role,
             course=course,
             corner_heights_m=tuple(p.com[2] for p in self._course(course) if p.role == "corner"),
             course_line_m=line,
-            min_bed_m2=self.config.min_bed_m2 if 0 < course < self.wall.courses - 1 else None,
-            min_top_m=(
-                line - self.config.max_dip_m
-                if line is not None
-                and self.config.max_dip_m is not None
-                and role == "middle"
-                and course < self.wall.courses - 1
-                else None
-            ),
         )
         # Line 3 of Algorithm 3: a random stone (or, broad-first, the broadest); each stone is
         # tried at most once per placement.
         pool = self.remaining
-        if self.reserved and course < self.wall.courses - 1:
-            pool = [s for s in self.remaining if s.id not in self.reserved] or self.remaining
-        if bond is not None and role == "corner" and self.wall.bond_spans_m is None:
-            # bond_corners_m: a stone that can span the bonded lengths, where any can
-            pool = [s for s in pool if span_misfit(s, bond) == 0.0] or pool
         order = [pool[i] for i in self.rng.permutation(len(pool))]
         if self.config.stone_order == "broad-first":
             order.sort(key=lambda s: -s.footprint_m2)
@@ -791,7 +558,7 @@ class WallPlanner:
                 # the stone that closes the course: it should also fill the gap's length
                 span = gap[1] - gap[0] - 2 * self.wall.joint_m
             # stable: stones that fit equally well stay in random (or broadest-first) order
-            order.sort(key=lambda s: fit_bin(s, need, bin_m, span, bond))
+            order.sort(key=lambda s: fit_bin(s, need, bin_m, span))
             record.line_m, record.need_m, record.span_m = line, need, span
             if span is not None:
                 context = replace(context, closing_gap_m=gap)
@@ -808,7 +575,7 @@ class WallPlanner:
                 self.world,
                 stone,
                 region,
-                self.config.feasible_for(course, role),
+                self.config.feasible_for(course),
                 run_rng,
                 pool=self.pool,
             )
@@ -873,8 +640,8 @@ class WallPlanner:
 
     def _commit(self, stone: Stone, chosen: Candidate, course: int) -> str | None:
         """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
-        returns None if kept, else the check it failed (``stand``, ``tilt``, ``load``,
-        ``fresh``, ``drift``, ``rebuilt``, ``shake`` or ``bed``).
+        returns None if kept, else the check it failed (``stand``, ``tilt``, ``fresh``,
+        ``drift`` or ``shake``).
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -885,12 +652,9 @@ class WallPlanner:
         plan. It must also stand ``fresh_stand_s`` in a fresh copy of the world
         (:meth:`~drystack.physics.World.stands_rebuilt`). No
         placed stone's CoM (the new one's included) may then lie more than
-        ``plan_drift_m`` from its pose in the plan; with ``rebuilt_stand_s`` the plan so far
-        must stand rebuilt from its poses (:meth:`_stands_as_planned`), with
-        ``shake_commit_m`` survive a shake so rebuilt (:meth:`_survives_shake`); and with
-        ``bed_probes`` a stone below the top course must bear a probe stone (:func:`bears`, in a
-        copy of the world). If unsound, the structure is restored as it was before the
-        placement.
+        ``plan_drift_m`` from its pose in the plan; and with ``shake_commit_m`` the plan so
+        far, rebuilt from its poses, must survive a shake (:meth:`_survives_shake`). If
+        unsound, the structure is restored as it was before the placement.
         """
         world = self.world
         cfg = self.config
@@ -928,18 +692,6 @@ class WallPlanner:
                     cfg,
                 )
                 failure = None if held else "tilt"
-            if failure is None and cfg.load_test_weights > 0:
-                force = cfg.load_test_weights * self._mean_mass_kg * cfg.physics.gravity_m_s2
-                carried = carries_load(
-                    world,
-                    body,
-                    bodies,
-                    force,
-                    cfg.load_test_offset,
-                    cfg.load_test_s,
-                    cfg.commit_tolerance_m,
-                )
-                failure = None if carried else "load"
             if failure is None and cfg.fresh_stand_s > 0:
                 # as the next placement's candidates will see it (World.refresh)
                 allowed = bare and allowance(0)
@@ -955,14 +707,9 @@ class WallPlanner:
                 planned[body] = chosen.pose.pose
                 on_plan = world.held_still(planned, cfg.plan_drift_m, bare and allowance(0))
                 failure = None if on_plan else "drift"
-            if failure is None and cfg.rebuilt_stand_s > 0:
-                kept = self._stands_as_planned(stone, chosen.pose.pose, course)
-                failure = None if kept else "rebuilt"
             if failure is None and cfg.shake_commit_m > 0:
                 kept = self._survives_shake(stone, chosen.pose.pose, course)
                 failure = None if kept else "shake"
-            if failure is None and cfg.bed_probes > 0 and course < self.wall.courses - 1:
-                failure = None if self._bears_next_course(stone, body) else "bed"
             if failure is None:
                 return None
             world.restore_state(before)
@@ -976,14 +723,6 @@ class WallPlanner:
         """The plan of the steps so far and ``stone`` at ``pose``, to rebuild."""
         steps = [*self.steps, Step(stone=stone.id, pose=pose, course=course)]
         return Plan(target={}, stones={s.id: s for s in self.stones}, steps=steps, seed=self.seed)
-
-    def _stands_as_planned(self, stone: Stone, pose: Pose, course: int) -> bool:
-        """Whether the plan so far, with ``stone`` at ``pose``, stands for ``rebuilt_stand_s``
-        (no stone more than ``rebuilt_tolerance_m`` off its pose) rebuilt in a fresh world from
-        the poses alone: :func:`~drystack.verify.verify` of the plan so far."""
-        cfg = self.config
-        plan = self._plan_so_far(stone, pose, course)
-        return verify(plan, cfg.rebuilt_stand_s, cfg.rebuilt_tolerance_m, cfg.physics).passed
 
     def _survives_shake(self, stone: Stone, pose: Pose, course: int) -> bool:
         """Whether the plan so far, with ``stone`` at ``pose``, rebuilt in a fresh world
@@ -1000,28 +739,6 @@ class WallPlanner:
             physics=cfg.physics,
         )
         return not report.failed
-
-    def _bears_next_course(self, stone: Stone, body: int) -> bool:
-        """Whether a remaining stone of median mass, released ``bed_probes`` times over the top
-        of ``body`` (just placed), comes to rest on it at least once. Run in a copy of the
-        world, so that this world and its saved states are left as they are."""
-        cfg = self.config
-        others = sorted((s for s in self.remaining if s is not stone), key=lambda s: s.mass_kg)
-        if not others:
-            return True
-        probe = others[len(others) // 2]
-        x, y, _ = self.world.pose(body).position
-        reach, h = cfg.bed_probe_reach_m, self.wall.release_half_width_m
-        region = Region(x - reach, x + reach, y - h, y + h)
-        grid = len(region.grid(cfg.feasible.grid_step_m))
-        config = replace(
-            cfg.feasible,
-            orientations_per_position=max(1, -(-cfg.bed_probes // grid)),
-            reseed=False,
-        )
-        rng = np.random.default_rng(self.rng.integers(2**63))
-        with self._world_copy() as copy:
-            return bears(copy, probe, body, region, config, rng, cfg.bed_probes, self.pool)
 
     def _world_copy(self) -> World:
         """A copy of the planning world built from its stones' state
@@ -1066,9 +783,6 @@ class WallPlanner:
         course_stones = self._course(course)
         tol = np.radians(self.config.flat_tolerance_deg)
         out = []
-        max_tilt = self.config.max_bed_tilt_deg
-        if max_tilt is not None and course < self.wall.courses - 1:
-            poses = [fp for fp in poses if bed_tilt_deg(stone, fp.pose) <= max_tilt]
         for fp in poses:
             world_hull = fp.pose.apply(hull)
             if not self.wall.admits(fp, world_hull, course, self.placed, self.world.ground):
@@ -1090,20 +804,17 @@ class WallPlanner:
                 right_com=None if right is None else np.array(right.com),
                 support=self.config.support,
                 world=self.world,
-                bed=self.config.min_bed_m2 is not None,
             )
             inward = self.wall.top_is_inward(
                 feats.top_normal,
                 feats.top_slope_rad,
                 feats.com,
                 role,
-                world_hull,
                 tol,
                 np.radians(self.config.max_top_slope_deg),
             )
             x_range = (float(world_hull[:, 0].min()), float(world_hull[:, 0].max()))
-            short = self.wall.bond_shortfall(x_range, course, self.placed)
-            out.append(Candidate(fp, feats, inward, x_range, bond_shortfall_m=short))
+            out.append(Candidate(fp, feats, inward, x_range))
         return out
 
     def _placed_stone(self, body: int, course: int, role: str) -> PlacedStone:
@@ -1198,34 +909,15 @@ class MeasuredMotion:
         return self._measures
 
 
-def bed_tilt_deg(stone: Stone, pose: Pose) -> float:
-    """How far (deg) the stone's thinnest extent stands from vertical at ``pose``: 0 for a
-    slab lying flat, 90 for one on edge."""
-    v = stone.vertices
-    axis = np.zeros(3)
-    axis[int(np.argmin(v.max(axis=0) - v.min(axis=0)))] = 1.0
-    return float(np.degrees(np.arccos(min(1.0, abs(pose.rotation.apply(axis)[2])))))
-
-
-def fit_bin(
-    stone: Stone,
-    need_m: float,
-    bin_m: float,
-    span_m: float | None = None,
-    spans_m: tuple[tuple[float, float], ...] | None = None,
-) -> int:
+def fit_bin(stone: Stone, need_m: float, bin_m: float, span_m: float | None = None) -> int:
     """How far ``stone``'s thickness (its smallest extent) is from ``need_m``, in bins of
     ``bin_m``: the order in which a levelled course tries its stones. With ``span_m``, plus how
     far the length it can span along the wall is from ``span_m``: lying flat and turned, from
-    its middle extent (across the wall) to the diagonal of its two largest (turned diagonally).
-    With ``spans_m`` (intervals, :meth:`~drystack.targets.Wall.bonded`), plus how far that
-    length's range is from the nearest of them."""
+    its middle extent (across the wall) to the diagonal of its two largest (turned diagonally)."""
     thin, middle, long = sorted(stone.extents_m)
     misfit = abs(thin - need_m)
     if span_m is not None:
         misfit += span_misfit(stone, ((span_m, span_m),))
-    if spans_m:
-        misfit += span_misfit(stone, spans_m)
     return round(misfit / bin_m)
 
 
@@ -1236,71 +928,6 @@ def span_misfit(stone: Stone, spans_m: tuple[tuple[float, float], ...]) -> float
     _, middle, long = sorted(stone.extents_m)
     reach = float(np.hypot(middle, long))
     return min(max(0.0, middle - hi, lo - reach) for lo, hi in spans_m)
-
-
-def bears(
-    world: World,
-    probe: Stone,
-    body: int,
-    region: Region,
-    config: FeasibleConfig,
-    rng: np.random.Generator,
-    releases: int | None = None,
-    pool: CandidatePool | None = None,
-) -> bool:
-    """Whether ``probe``, released over ``region`` as Algorithm 1's candidates (``releases`` of
-    them, None: the whole grid), comes to rest on ``body`` (held up by it) at least once. The
-    structure is left as it was, but ``world``'s saved states are lost (see
-    :func:`~drystack.feasible.feasible_poses`)."""
-    run = feasible_poses(world, probe, region, config, rng, pool=pool, releases=releases)
-    return any(body in supporters(fp) for fp in run.poses)
-
-
-def reserved_for_top(stones: list[Stone], k: int) -> frozenset[str]:
-    """The ids of the ``k`` stones kept for the top course (see :class:`PlannerConfig`,
-    ``reserve_top_stones``): of the flatter half of ``stones`` (middle over smallest extent),
-    those of the largest footprint (largest times middle extent)."""
-    if k <= 0:
-        return frozenset()
-    flat = sorted(stones, key=lambda s: -s.extents_m[1] / s.extents_m[2])
-    flat = flat[: max(k, (len(stones) + 1) // 2)]
-    broad = sorted(flat, key=lambda s: -s.footprint_m2)
-    return frozenset(s.id for s in broad[:k])
-
-
-def carries_load(
-    world: World,
-    body: int,
-    bodies: list[int],
-    force_n: float,
-    offset: float = 0.35,
-    seconds: float = 0.25,
-    tolerance_m: float = 0.003,
-) -> bool:
-    """Whether ``bodies`` hold still (none moves more than ``tolerance_m``) while ``force_n``
-    presses down on ``body``'s top for ``seconds``, in turn at the centre of its footprint and
-    at ``offset`` of its half extents toward +x, -x, +y and -y. Leaves the world as it found it.
-    """
-    hull = world.pose(body).apply(np.vstack(world.stone_of(body).parts))
-    lo, hi = hull[:, :2].min(axis=0), hull[:, :2].max(axis=0)
-    centre, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
-    top = float(hull[:, 2].max())
-    points = [centre + offset * half * d for d in ((0, 0), (1, 0), (-1, 0), (0, 1), (0, -1))]
-    steps = int(round(seconds / world.config.timestep_s))
-    standing = world.save_state()
-    try:
-        for xy in points:
-            world.restore_state(standing)
-            start = {b: world.pose(b) for b in bodies}
-            for _ in range(steps):
-                world.push(body, (0.0, 0.0, -force_n), (float(xy[0]), float(xy[1]), top))
-                world.step()
-            if not world.held_still(start, tolerance_m):
-                return False
-        return True
-    finally:
-        world.restore_state(standing)
-        world.remove_state(standing)
 
 
 def _overlaps(a: tuple[float, float], b: tuple[float, float]) -> bool:

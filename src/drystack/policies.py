@@ -33,9 +33,7 @@ class Candidate:
     tower did not stand with it; None: not looked ahead), and for towers, how far the tower
     with it leans (``lean_m``, :func:`~drystack.towers.tower_lean`, measured where the policy
     filters on it) and how far its stones moved in a small shake (``shake_m``,
-    :class:`RobustTowerFilter`); None: not measured; and for walls, how far the pose falls
-    short of breaking joint with the course below (``bond_shortfall_m``,
-    :meth:`~drystack.targets.Wall.bond_shortfall`; 0: it does, or no bond is asked)."""
+    :class:`RobustTowerFilter`); None: not measured."""
 
     pose: FeasiblePose
     features: Features
@@ -44,7 +42,6 @@ class Candidate:
     future: int | None = None
     lean_m: float | None = None
     shake_m: float | None = None
-    bond_shortfall_m: float = 0.0
 
 
 @dataclass(frozen=True)
@@ -53,19 +50,13 @@ class PlacementContext:
     course, the CoM heights (m) of the course's corner stones placed so far, and the height
     (m) the course's tops are levelled to (None: no line; see
     :attr:`~drystack.planner.PlannerConfig.level_courses`), and the gap (x-range, m) the
-    stone is to close, if it is the last of its course (None: not known), and the least bed
-    (m^2, :func:`~drystack.features.bed_area`) a pose must offer the course above (None: no
-    such limit; see :attr:`~drystack.planner.PlannerConfig.min_bed_m2`), and the lowest top (m)
-    Filter 4 lets a middle stone have (None: no such limit; see
-    :attr:`~drystack.planner.PlannerConfig.max_dip_m`)."""
+    stone is to close, if it is the last of its course (None: not known)."""
 
     role: str
     course: int = 0
     corner_heights_m: tuple[float, ...] = ()
     course_line_m: float | None = None
     closing_gap_m: tuple[float, float] | None = None
-    min_bed_m2: float | None = None
-    min_top_m: float | None = None
 
 
 @dataclass(frozen=True)
@@ -158,9 +149,6 @@ class WallFilter(Policy):
                 sizes["relaxed"] = dropped - 1
         if len(idx) == 0:
             return Decision(None, sizes)
-        # beyond the paper (0 unless the wall asks for a bond): how far each pose falls short
-        # of breaking joint with the course below, a cost in m like the line's
-        short = np.array([candidates[i].bond_shortfall_m for i in idx])
         if context.course_line_m is not None:
             # beyond the paper: the pose whose top is nearest the course's line, and for the
             # stone closing a course, the one that leaves the narrower joints
@@ -168,26 +156,15 @@ class WallFilter(Policy):
             gap = context.closing_gap_m
             if gap is not None and all(candidates[i].x_range_m is not None for i in idx):
                 miss += np.array([_widest_joint(candidates[i].x_range_m, gap) for i in idx])
-            return Decision(int(idx[np.argmin(miss + short)]), sizes)
-        if short.any():
-            idx = idx[short == short.min()]
+            return Decision(int(idx[np.argmin(miss)]), sizes)
         return Decision(int(idx[rng.integers(len(idx))]), sizes)
 
     @staticmethod
     def _keep(name, idx, candidates, f, all_area, context) -> np.ndarray:
         """The mask over ``idx`` that the filter ``name`` keeps."""
         if name == "inward":
-            # Filter 1: inward-sloping top surface (and, beyond the paper, a bed for the next
-            # course).
-            keep = np.array([candidates[i].inward for i in idx], dtype=bool)
-            if context.min_bed_m2 is not None:
-                beds = [f[i].bed_area_m2 for i in idx]
-                if any(b is None for b in beds):
-                    raise ValueError(
-                        "min_bed_m2 needs the candidates' beds (pose_features(bed=True))"
-                    )
-                keep &= np.array([b >= context.min_bed_m2 for b in beds], dtype=bool)
-            return keep
+            # Filter 1: inward-sloping top surface
+            return np.array([candidates[i].inward for i in idx], dtype=bool)
         if name == "thrust":  # Filter 2: |n . v| at least the mean over the set before it
             return at_least_mean(np.array([f[i].thrust_alignment for i in idx]))
         if name == "area":  # Filter 3: support area at least the mean over all stable poses
@@ -197,10 +174,7 @@ class WallFilter(Policy):
             if context.role == "corner" or not context.corner_heights_m:
                 return np.ones(len(idx), dtype=bool)
             limit = float(np.mean(context.corner_heights_m))
-            keep = np.array([f[i].com[2] < limit for i in idx], dtype=bool)
-            if context.min_top_m is not None:  # beyond the paper: and not far below the line
-                keep &= np.array([f[i].top_height_m >= context.min_top_m for i in idx], dtype=bool)
-            return keep
+            return np.array([f[i].com[2] < limit for i in idx], dtype=bool)
         if name == "margin":  # beyond the paper: support margin at least the mean
             m = np.array([f[i].support_margin_m for i in idx], dtype=float)  # None: nan
             has = ~np.isnan(m)

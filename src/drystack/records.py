@@ -7,8 +7,9 @@ from __future__ import annotations
 
 import math
 from collections.abc import Collection, Mapping
-from dataclasses import MISSING, fields
-from typing import Any
+from dataclasses import MISSING, fields, is_dataclass, replace
+from types import UnionType
+from typing import Any, Union, get_args, get_origin, get_type_hints
 
 from drystack.errors import DrystackError
 
@@ -114,3 +115,119 @@ def config_from_record(cls, record: Any, where: str, **checks):
         return cls(**kwargs)
     except ValueError as e:
         raise DrystackError(f"{where}: {e}") from None
+
+
+RETIRED_TAG = "lab-2026-12"
+"""The git tag that holds the settings retired in issue 43, with their code and measurements."""
+
+
+def settings_from_json(
+    base,
+    record: Any,
+    where: str,
+    checks: Mapping[type, Mapping[str, Any]] | None = None,
+):
+    """``base`` (a frozen dataclass of settings) with the fields ``record`` (a JSON object)
+    sets; the fields it leaves out keep ``base``'s values. A field that is itself settings (a
+    dataclass) is read the same way over ``base``'s value, so that a record may set one field
+    of it; a value is checked against its field's type (bool, int, float, str, ``X | None``, a
+    tuple of those, a nested dataclass), a number must be finite, and ``checks`` (by class: the
+    ``positive``, ``non_negative`` and ``choices`` of :func:`record_fields`) add limits.
+
+    A field the class has retired (its ``RETIRED``: name -> the value that turned it off, e.g.
+    :attr:`drystack.planner.PlannerConfig.RETIRED`) is accepted at that value, as records
+    written before hold it, and ignored.
+
+    Raises:
+        DrystackError: one line naming the first bad field: ``where.key: unknown field``, a
+            retired field set on, a value not of its field's type or outside its limits, or
+            the class's own check (a ValueError of its ``__post_init__``).
+    """
+    cls = type(base)
+    if not isinstance(record, Mapping):
+        raise DrystackError(f"{where}: {shown(record)} is not an object")
+    hints = get_type_hints(cls)
+    names = {f.name for f in fields(cls)}
+    retired = getattr(cls, "RETIRED", {})
+    limits = (checks or {}).get(cls, {})
+    changes = {}
+    for key, value in record.items():
+        name = f"{where}.{key}"
+        if key not in names:
+            if key in retired:
+                if _same(value, retired[key]):
+                    continue
+                raise DrystackError(
+                    f"{name}: {shown(value)}: this option was retired (it is in git tag "
+                    f"{RETIRED_TAG}); only {shown(retired[key])}, off, is read"
+                )
+            raise DrystackError(f"{where}: unknown field {shown(key)}")
+        changes[key] = _typed(hints[key], value, name, getattr(base, key), checks)
+        _limit(key, changes[key], value, name, limits)
+    try:
+        return replace(base, **changes)
+    except (TypeError, ValueError) as e:
+        raise DrystackError(f"{where}: {e}") from None
+
+
+def _same(value: Any, off: Any) -> bool:
+    """Whether a recorded ``value`` is ``off`` (a number equal to it, not a bool for a number)."""
+    if isinstance(off, bool) or off is None:
+        return value is off
+    return _number(value) is not None and not isinstance(value, bool) and value == off
+
+
+def _limit(key: str, value: Any, raw: Any, name: str, limits: Mapping[str, Any]) -> None:
+    if key in limits.get("positive", ()) and not (value is None or value > 0):
+        raise DrystackError(f"{name}: {shown(raw)} is not positive")
+    if key in limits.get("non_negative", ()) and not (value is None or value >= 0):
+        raise DrystackError(f"{name}: {shown(raw)} is not >= 0")
+    allowed = limits.get("choices", {}).get(key)
+    if allowed is not None and value not in allowed:
+        raise DrystackError(f"{name}: {shown(raw)} is not one of {', '.join(allowed)}")
+
+
+def _typed(hint: Any, v: Any, name: str, current: Any, checks) -> Any:
+    """``v`` read as a value of type ``hint`` (see :func:`settings_from_json`)."""
+    origin, args = get_origin(hint), get_args(hint)
+    if is_dataclass(hint):
+        base = current if isinstance(current, hint) else hint()
+        return settings_from_json(base, v, name, checks)
+    if origin in (Union, UnionType):
+        if v is None and type(None) in args:
+            return None
+        inner = [a for a in args if a is not type(None)]
+        if len(inner) != 1:
+            raise TypeError(f"{name}: no reader for {hint}")
+        return _typed(inner[0], v, name, current, checks)
+    if origin is tuple:
+        if not isinstance(v, (list, tuple)):
+            raise DrystackError(f"{name}: {shown(v)} is not a list")
+        if len(args) == 2 and args[1] is Ellipsis:
+            kinds = [args[0]] * len(v)
+        elif len(args) == len(v):
+            kinds = list(args)
+        else:
+            raise DrystackError(f"{name}: {shown(v)} is not a list of {len(args)}")
+        return tuple(
+            _typed(t, x, f"{name}[{i}]", None, checks) for i, (t, x) in enumerate(zip(kinds, v))
+        )
+    if hint is bool:
+        if not isinstance(v, bool):
+            raise DrystackError(f"{name}: {shown(v)} is not true or false")
+        return v
+    if hint is int:
+        value = _integer(v)
+        if value is None:
+            raise DrystackError(f"{name}: {shown(v)} is not an integer")
+        return value
+    if hint is float:
+        value = _number(v)
+        if value is None:
+            raise DrystackError(f"{name}: {shown(v)} is not a finite number")
+        return value
+    if hint is str:
+        if not isinstance(v, str):
+            raise DrystackError(f"{name}: {shown(v)} is not a string")
+        return v
+    raise TypeError(f"{name}: no reader for {hint}")

@@ -7,7 +7,7 @@ another over a small footprint at the origin.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, replace
+from dataclasses import asdict, dataclass
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -65,57 +65,10 @@ class Wall:
     stone lying flat, ran through courses 2-3 and 95 of the 96 candidates of the fourth
     course's corner slid into one and fell to the ground (seed 3).
 
-    With ``fit_spans`` (and tight joints; off by default) a stone is also turned to fit: one
-    filling from a side only in orientations that leave a gap of at least ``min_gap_m`` beyond
-    it, the stone closing the course only in those that span the gap less its two joints, or
-    up to ``closing_slack_m`` less (:attr:`~drystack.feasible.Region.span_m`). Measured on
-    seeds 1, 3 and 4 it built 4 / 4 / 4 / 0, 5 / 4 / 1 / 0 (failing verify) and 5 / 4 / 3 / 0
-    stones per course, no fourth course on any.
-
-    ``through_fraction`` (beyond the paper; None: off) reads Filter 1's inward slope for a wall
-    about one stone thick: a *through-stone*, one that spans at least this fraction of the
-    thickness, has no inward side across the wall, so its top may not slope toward either face
-    by more than the flat tolerance (see :meth:`top_is_inward`). Without it a through-stone
-    whose CoM lies a millimetre off the mid-plane counts as sloping inward when its top falls
-    toward the far face: the filter then kept stones off-centre toward the side their tops
-    fell from, course after course, and on seed 1 the fourth course's stones, released over
-    the mid-plane, slid off the far face (52 of 72 candidates of a corner). Off by default:
-    with tight joints, 0.6 built 4 / 4 / 4 / 0, 5 / 4 / 2 / 1 and 6 / 4 / 4 / 1 stones per
-    course on seeds 1, 2 and 4, the last two failing verify, against 5 / 4 / 4 / 1,
-    4 / 5 / 2 / 0 and 5 / 4 / 2 / 0, all verifying.
-
-    ``bond_m`` (beyond the paper; None: off) asks for broken joints, as masons lay stones one
-    over two: of the poses the filter keeps, the planner prefers one whose ends lie at least
-    this far along the wall from every joint of the course below, its shortfall
-    (:meth:`bond_shortfall`) counted as a miss of the course's line. Without it the demo wall's
-    joints ran through courses (a hole at x = 7 cm from its top down to its first course: each
-    course's left corner, released at the wall's end, about as long as the one below). Off by
-    default: with 20 mm seeds 1-4 built 5 / 4 / 2 / 2 (failing verify), 4 / 5 / 3 / 1, 5 / 4 / 4
-    / 0 and 5 / 4 / 4 / 0 against 5 / 4 / 4 / 0, 4 / 5 / 3 / 3, 5 / 4 / 4 / 3 and 5 / 4 / 1 / 1
-    (``results/wall-bond0.02.md``, ``results/wall.md``); kept as a hard limit instead (poses that
-    do not break joint by 20 or 15 mm out of the target), seed 3 built 5 / 4 / 0 / 0 and
-    5 / 4 / 2 / 1: the bonded poses are few and poor beds.
-
-    ``bond_spans_m`` (beyond the paper; None: off) asks for broken joints where the candidates
-    are drawn instead: above the first course a stone laid from a side (a corner from the wall's
-    end, a middle from its neighbour) is released only turned so that its far end lies at least
-    this far along the wall from every joint of the course below (:meth:`bonded`); the stone
-    closing a course is released as before. Off by default: with 20 mm seeds 1-5 built
-    5 / 4 / 4 / 0, 4 / 4 / 2 / 0, 5 / 4 / 1 / 0, 5 / 1 / 0 / 0 and 4 / 5 / 2 / 0, all verifying,
-    5 of 18 joints broken by 2 cm (``results/wall-bondspans0.02.md``): the upper corners'
-    outer ends came to rest -4 to 18 mm from the wall's end (released within 5 mm of it), and
-    the third and fourth courses starve (86 % and 91 % of their candidates slide off, ``moved``).
-
-    ``bond_corners_m`` (beyond the paper; None: off) breaks joint at the corners only, as a
-    mason shifts a course by the length of the stone laid first at its head: above the first
-    course a corner stone is released only turned so that its inner end lies at least this far
-    along the wall from every joint of the course below (:meth:`bonded`), and it is drawn from
-    the stones long or short enough for that (:func:`~drystack.planner.span_misfit`); the
-    middle stones are laid tight from it as before, so the course's joints move with it (not
-    with ``bond_spans_m``, which bonds the corners already). Off by default: with 20 mm seeds 1 and 3 built
-    5 / 4 / 4 / 2 and 5 / 4 / 1 / 4 (failing verify), 1 of 7 and 1 of 6 joints broken by 2 cm
-    (``results/wall-bondcorners0.02.md``): the courses shift, but their joints land within
-    millimetres of the mark, the first course's joints being gaps up to 2 cm wide.
+    The wall options that did not pay (stones turned to fit their gaps, through-stones' tops
+    read as level across, broken joints asked for as a preference, by the stones' spans or at
+    the corners) were retired in issue 43; they, and their measurements, are in git tag
+    ``lab-2026-12`` (``docs/walls-greedy.md``).
     """
 
     length_m: float = 0.32
@@ -132,45 +85,29 @@ class Wall:
     joint_m: float | None = 0.002
     joint_band_m: float = 0.01
     joint_step_m: float = 0.005
-    through_fraction: float | None = None
-    fit_spans: bool = False
-    closing_slack_m: float = 0.01
-    bond_m: float | None = None
-    bond_spans_m: float | None = None
-    bond_corners_m: float | None = None
 
     kind = "wall"
+    RETIRED = {
+        "through_fraction": None,
+        "fit_spans": False,
+        "closing_slack_m": 0.01,
+        "bond_m": None,
+        "bond_spans_m": None,
+        "bond_corners_m": None,
+    }
+    """The fields retired in issue 43 (git tag ``lab-2026-12``), each at the value that turned
+    it off: a wall record may hold any of them at that value
+    (:func:`~drystack.records.settings_from_json`); :meth:`to_json` still writes the first three,
+    which every plan's target recorded, so that the record (and the benchmarks' cache names
+    hashed from it) stays what it was."""
 
     def __post_init__(self):
         if self.length_m <= 0 or self.thickness_m <= 0 or self.courses < 1:
             raise ValueError("a wall needs a positive length and thickness and at least one course")
-        if self.bond_m is not None and not self.bond_m > 0:
-            raise ValueError("bond_m must be a positive length (None: off)")
-        if self.bond_spans_m is not None and not self.bond_spans_m > 0:
-            raise ValueError("bond_spans_m must be a positive length (None: off)")
-        if self.bond_corners_m is not None and not self.bond_corners_m > 0:
-            raise ValueError("bond_corners_m must be a positive length (None: off)")
-        if self.bond_spans_m is not None and self.bond_corners_m is not None:
-            raise ValueError(
-                "bond_spans_m already breaks joint at the corners: set bond_corners_m or it"
-            )
-        for key in ("bond_spans_m", "bond_corners_m"):
-            if getattr(self, key) is not None and self.joint_m is None:
-                raise ValueError(
-                    f"{key} needs stones laid tight (joint_m): it turns a stone "
-                    "laid from its neighbour or the wall's end"
-                )
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        for key in (
-            "bond_m",
-            "bond_spans_m",
-            "bond_corners_m",
-        ):  # added later: left off when off, so that
-            if d[key] is None:  # plans record what they did before
-                del d[key]
-        return {"type": "wall", **d}
+        retired = ("through_fraction", "fit_spans", "closing_slack_m")
+        return {"type": "wall", **asdict(self), **{k: self.RETIRED[k] for k in retired}}
 
     @property
     def x1_m(self) -> float:
@@ -242,20 +179,13 @@ class Wall:
         h = self.release_half_width_m
         if self.closes(gap):
             mid, half = 0.5 * (lo + hi), max(0.0, 0.5 * (hi - lo) - self.middle_margin_m)
-            span = None
-            if self.joint_m is not None and self.fit_spans:  # it closes the course: as long
-                fill = max(0.0, hi - lo - 2 * self.joint_m)
-                span = ((max(0.0, fill - self.closing_slack_m), fill),)  # as the gap, or nearly
-            return Region(mid - half, mid + half, -h, h, span_m=span)
+            return Region(mid - half, mid + half, -h, h)
         if self.joint_m is not None:
             near, far = self.joint_m, self.joint_m + self.joint_band_m
-            span = None
-            if self.fit_spans:  # short enough to leave a gap worth filling
-                span = ((0.0, max(0.0, hi - lo - far - self.joint_m - self.min_gap_m)),)
             if side == "left":
-                return Region(lo + near, lo + far, -h, h, "min", self.joint_step_m, span)
+                return Region(lo + near, lo + far, -h, h, "min", self.joint_step_m)
             if side == "right":
-                return Region(hi - far, hi - near, -h, h, "max", self.joint_step_m, span)
+                return Region(hi - far, hi - near, -h, h, "max", self.joint_step_m)
             raise ValueError(side)
         if side == "left":
             x = lo + self.corner_inset_m
@@ -271,42 +201,20 @@ class Wall:
         slope_rad: float,
         com,
         role: str,
-        world_hull: np.ndarray,
         flat_tolerance_rad: float,
         max_slope_rad: float,
     ) -> bool:
         """Filter 1's test: whether a stone's top (its normal, slope) at a pose slopes inward.
 
         Flat tops (within ``flat_tolerance_rad``) pass and tops steeper than ``max_slope_rad``
-        fail. Otherwise, for a through-stone (its ``world_hull`` spans ``through_fraction`` of
-        the thickness or more) the slope across the wall must be within the flat tolerance and
-        a corner's slope along the wall must fall toward the middle (or be within the
-        tolerance); any other stone's top must fall toward the interior
-        (:func:`~drystack.features.slopes_inward` with :meth:`inward`), as with
-        ``through_fraction = None`` for every stone.
+        fail; any other top must fall toward the interior
+        (:func:`~drystack.features.slopes_inward` with :meth:`inward`).
         """
         from drystack.features import slopes_inward
 
-        span = float(np.ptp(np.asarray(world_hull)[:, 1]))
-        if self.through_fraction is None or span < self.through_fraction * self.thickness_m:
-            return slopes_inward(
-                top_normal,
-                slope_rad,
-                self.inward(com, role),
-                flat_tolerance_rad,
-                max_slope_rad,
-            )
-        if slope_rad <= flat_tolerance_rad:
-            return True
-        if slope_rad > max_slope_rad:
-            return False
-        n = np.asarray(top_normal, dtype=float)
-        flat = np.tan(flat_tolerance_rad) * n[2]  # a horizontal part this small is flat
-        if abs(n[1]) > flat:
-            return False
-        if role != "corner" or abs(n[0]) <= flat:
-            return True
-        return bool(n[0] * np.sign(self.centre_x_m - float(com[0])) > 0.0)
+        return slopes_inward(
+            top_normal, slope_rad, self.inward(com, role), flat_tolerance_rad, max_slope_rad
+        )
 
     # -- what counts as in the target ---------------------------------------------------------
 
@@ -377,36 +285,6 @@ class Wall:
             out.append((reach, self.x1_m))
         return out
 
-    def bonded(self, region: Region, below: list[PlacedStone], role: str = "middle") -> Region:
-        """``region`` (a stone's near end, :attr:`~drystack.feasible.Region.edge`) with its
-        spans narrowed to those that lay the stone's far end at least :attr:`bond_spans_m`
-        (for a ``corner``, without it, :attr:`bond_corners_m`) along the wall from every joint
-        of the course below (``below``, its stones; the gaps at the wall's ends are no joints),
-        within the spans it had. The near end is taken at the region's middle. ``region``
-        itself with neither length set, for a region of CoM positions (the stone that closes a
-        course: both its ends are its neighbours') and where no span is left."""
-        d = self.bond_spans_m
-        if d is None and role == "corner":
-            d = self.bond_corners_m
-        if d is None or region.edge is None:
-            return region
-        near = 0.5 * (region.x_min + region.x_max)
-        sign = 1.0 if region.edge == "min" else -1.0  # the far end lies at near + sign * span
-        joints = [(j0, j1) for j0, j1 in self.joints(below) if j0 > self.x0_m and j1 < self.x1_m]
-        shut = sorted(
-            tuple(sorted((sign * (j0 - d - near), sign * (j1 + d - near)))) for j0, j1 in joints
-        )
-        allowed, start = [], 0.0
-        for lo, hi in shut:
-            if lo > start:
-                allowed.append((start, lo))
-            start = max(start, hi)
-        allowed.append((start, self.length_m))
-        spans = []
-        for a, b in region.span_m or ((0.0, self.length_m),):
-            spans += [(max(a, lo), min(b, hi)) for lo, hi in allowed if max(a, lo) < min(b, hi)]
-        return replace(region, span_m=tuple(spans)) if spans else region
-
     def joint_offsets(self, stones: list[PlacedStone]) -> list[float]:
         """How well a wall's joints are broken: for each joint between two stones of a course
         above the first (:meth:`joints`, less the gaps at the wall's ends), how far (m) along
@@ -424,33 +302,6 @@ class Wall:
                     continue  # a gap at the wall's end
                 out.append(min((_apart((j0, j1), b) for b in below), default=self.length_m))
         return out
-
-    def bond_shortfall(
-        self, x_range: tuple[float, float], course: int, placed: dict[int, PlacedStone]
-    ) -> float:
-        """How far (m) a stone spanning ``x_range`` along the wall in ``course`` falls short of
-        breaking joint with the course below, as masons lay stones one over two: 0 when each
-        of its ends lies at least :attr:`bond_m` along the wall from every joint of the course
-        below (:meth:`joints`), else the most by which an end misses that (``bond_m`` for an
-        end within a joint). 0 in the first course and with ``bond_m`` None. An end within
-        ``bond_m`` of the wall's end is the wall's head, not a joint. An end against a stone
-        of its own course (that stone's facing end within :attr:`joint_m` plus
-        :attr:`joint_band_m` and 5 mm of it) is not measured: that joint was, from the other
-        stone's end, when it was laid (so, with the defaults, a joint up to 17 mm wider than
-        that end is not measured again). Measured for each candidate: cheap beside its drop."""
-        if self.bond_m is None or course == 0:
-            return 0.0
-        d = self.bond_m
-        below = self.joints([p for p in placed.values() if p.course == course - 1])
-        same = [p.x_range for p in placed.values() if p.course == course]
-        reach = (self.joint_m or 0.0) + self.joint_band_m + 0.005
-        lo, hi = x_range
-        ends = []
-        if lo > self.x0_m + d and not any(lo - reach <= s[1] <= lo + reach for s in same):
-            ends.append(lo)
-        if hi < self.x1_m - d and not any(hi - reach <= s[0] <= hi + reach for s in same):
-            ends.append(hi)
-        return max([0.0, *(d - _apart((x, x), j) for x in ends for j in below)])
 
 
 def _apart(a: tuple[float, float], b: tuple[float, float]) -> float:

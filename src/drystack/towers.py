@@ -146,6 +146,7 @@ class TowerConfig:
         if d["stone_order"] == "random":
             del d["stone_order"]
         d["physics"] = self.physics.to_json()
+        d["feasible"] = self.feasible.to_json()
         if d["verify_commit_s"] == 0.0:
             del d["verify_commit_s"], d["verify_tolerance_m"]
         if self.lookahead == LookaheadConfig():

@@ -105,6 +105,13 @@ def _displacements(world: World, plan: Plan, bodies: dict[str, int]) -> list[Sto
     return out
 
 
+PHYSICS_CHECKS = {
+    "positive": ("timestep_s", "gravity_m_s2", "solver_iterations"),
+    "non_negative": ("ground_friction", "restitution", "rolling_friction", "spinning_friction"),
+}
+"""The limits of recorded engine settings (:func:`~drystack.records.record_fields`)."""
+
+
 def planned_physics(plan: Plan) -> PhysicsConfig:
     """The engine settings ``plan`` was planned with, as its parameters record them
     (``parameters.planner.physics``); the defaults where it records none.
@@ -119,11 +126,7 @@ def planned_physics(plan: Plan) -> PhysicsConfig:
     if not isinstance(planner, dict) or "physics" not in planner:
         return PhysicsConfig()
     return config_from_record(
-        PhysicsConfig,
-        planner["physics"],
-        "parameters.planner.physics",
-        positive=("timestep_s", "gravity_m_s2", "solver_iterations"),
-        non_negative=("ground_friction", "restitution", "rolling_friction", "spinning_friction"),
+        PhysicsConfig, planner["physics"], "parameters.planner.physics", **PHYSICS_CHECKS
     )
 
 
