@@ -19,7 +19,7 @@ import numpy as np
 from common import RESULTS, print_table, settings_digest, write_result
 
 from drystack.bench.towers import stone_set_hash
-from drystack.cli import candidate_pool, parse_generate
+from drystack.commands import candidate_pool, parse_generate
 from drystack.fileio import atomic_write_json
 from drystack.plan import load_plan, save_plan, stage_stones
 from drystack.planner import plan_wall

@@ -58,42 +58,42 @@ def test_bench_towers_rejects_an_unknown_method(tmp_path, capsys):
 
 
 def test_the_release_clearance_reaches_the_planner_and_the_recorded_command():
-    from drystack.bench.commands import _command, _tower_setup
+    from drystack.bench.commands import _command, tower_setup
     from drystack.cli import build_parser
     from drystack.feasible import FeasibleConfig
 
     parse = build_parser().parse_args
     default = parse(["bench", "towers", "--out", "x"])
-    assert _tower_setup(default)[1].feasible.clearance_m == FeasibleConfig().clearance_m
+    assert tower_setup(default)[1].feasible.clearance_m == FeasibleConfig().clearance_m
     low = parse(["bench", "towers", "--clearance-mm", "0.5", "--out", "x"])
-    assert _tower_setup(low)[1].feasible.clearance_m == 0.0005
+    assert tower_setup(low)[1].feasible.clearance_m == 0.0005
     assert "--clearance-mm 0.5 " in _command(low) and "--clearance-mm 3 " in _command(default)
     assert parse(["tower", "--clearance-mm", "2", "--out", "x"]).clearance_mm == 2.0
 
 
 def test_the_engine_rate_reaches_the_planner_and_the_recorded_command():
-    from drystack.bench.commands import _command, _tower_setup
+    from drystack.bench.commands import _command, tower_setup
     from drystack.cli import build_parser
     from drystack.towers import TowerConfig
 
     parse = build_parser().parse_args
     default = parse(["bench", "towers", "--out", "x"])
-    assert _tower_setup(default)[1].physics == TowerConfig().physics
+    assert tower_setup(default)[1].physics == TowerConfig().physics
     fast = parse(["bench", "towers", "--physics-hz", "480", "--out", "x"])
-    config = _tower_setup(fast)[1]
+    config = tower_setup(fast)[1]
     assert config.physics.timestep_s == 1 / 480
     assert config.feasible.max_settle_steps == 2 * TowerConfig().feasible.max_settle_steps
     assert "--physics-hz 480 " in _command(fast) and "--physics-hz 240 " in _command(default)
 
 
 def test_friction_anchors_reach_the_tower_planner_and_the_recorded_command():
-    from drystack.bench.commands import _command, _tower_setup
+    from drystack.bench.commands import _command, tower_setup
     from drystack.cli import build_parser
 
     parse = build_parser().parse_args
     default = parse(["bench", "towers", "--out", "x"])
     anchored = parse(["bench", "towers", "--friction-anchor", "--out", "x"])
-    assert not _tower_setup(default)[1].physics.friction_anchor
-    assert _tower_setup(anchored)[1].physics.friction_anchor
+    assert not tower_setup(default)[1].physics.friction_anchor
+    assert tower_setup(anchored)[1].physics.friction_anchor
     assert "--friction-anchor " in _command(anchored)
     assert "--friction-anchor" not in _command(default)

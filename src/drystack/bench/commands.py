@@ -1,4 +1,6 @@
-"""Command-line entries of the towers (``drystack tower``, ``drystack bench towers``)."""
+"""Command-line entries of the tower and wall experiments (``drystack bench towers``,
+``... ablation``, ``... wall-ablation``) and the tower planner's options, which
+``drystack tower`` (:mod:`drystack.cli.tower`) shares."""
 
 from __future__ import annotations
 
@@ -8,9 +10,10 @@ from pathlib import Path
 from drystack.argtypes import non_negative_float, positive_float, positive_int
 from drystack.data import data_file
 
-# drystack.cli imports this module while it builds its parser, so everything of drystack's
-# (cli included) is imported inside the command functions; only the light argtypes and data
-# are not.
+# drystack.cli imports this module while it builds its parser, so everything of drystack's is
+# imported inside the command functions; only the light argtypes and data are not. Like every
+# subsystem, it never imports the CLI: its shared helpers are drystack.console's and
+# drystack.commands'.
 
 DEFAULT_WEIGHTS = data_file("weighted_weights.json")
 
@@ -31,7 +34,7 @@ def _methods(spec: str) -> list[str]:
     return list(dict.fromkeys(methods))
 
 
-def _tower_setup(args):
+def tower_setup(args):
     from dataclasses import replace
 
     from drystack.errors import DrystackError
@@ -63,7 +66,7 @@ def _tower_setup(args):
     return tower, config
 
 
-def _weights_for(args, needed: bool):
+def weights_for(args, needed: bool):
     """The weighted cost's weights: from --weights, else the shipped tuned weights
     (``drystack/data/weighted_weights.json``)."""
     from drystack.bench.towers import load_weights
@@ -71,94 +74,6 @@ def _weights_for(args, needed: bool):
     if not needed:
         return None
     return load_weights(Path(args.weights) if args.weights else DEFAULT_WEIGHTS)
-
-
-# ---------------------------------------------------------------------------------------------
-# drystack tower
-
-
-def cmd_tower(args) -> int:
-    import numpy as np
-    from rich.table import Table
-
-    from drystack.cli import (
-        candidate_pool,
-        console,
-        load_stones,
-        out_folder,
-        progress_bar,
-        write_outputs,
-    )
-    from drystack.plan import stage_stones
-    from drystack.policies import tower_policy
-    from drystack.towers import method_config, plan_tower
-    from drystack.verify import verify
-
-    out = out_folder(args.out)
-    tower, config = _tower_setup(args)
-    config = method_config(args.method, config)
-    weights = _weights_for(args, args.method == "weighted")
-    stones = load_stones(args)
-    out.mkdir(parents=True, exist_ok=True)
-    stones = stage_stones(stones, out)
-    policy = tower_policy(args.method, weights, local_search=not args.no_local_search)
-    with (
-        candidate_pool(args.workers) as pool,
-        progress_bar(f"planning a tower ({args.method})", tower.max_stones) as update,
-    ):
-        plan = plan_tower(
-            stones,
-            tower,
-            policy,
-            config,
-            seed=args.seed,
-            progress=lambda d, t, w: update(d, t),
-            pool=pool,
-        )
-    paths = write_outputs(plan, out, "tower", args.gif)
-    from drystack.plan import load_plan
-
-    report = verify(load_plan(paths["plan"]), seconds=5.0, tolerance_m=0.01, physics=config.physics)
-    m = plan.metrics
-    table = Table(title=f"tower, method {args.method}, seed {args.seed}")
-    for col in (
-        "stone",
-        "id",
-        "trial",
-        "|X_F|",
-        "chosen from",
-        "area (cm^2)",
-        "|r| (cm)",
-        "|n.v|",
-        "top slope (deg)",
-        "verify (mm)",
-    ):
-        table.add_column(col, justify="left" if col == "id" else "right")
-    for k, (s, d) in enumerate(zip(plan.steps, report.stones)):
-        f = s.features
-        table.add_row(
-            str(k + 1),
-            s.stone,
-            str(s.trial),
-            str(s.filter_sizes.get("X_F", 0)),
-            str(list(s.filter_sizes.values())[-1]),
-            f"{f['support_area_m2'] * 1e4:.2f}",
-            f"{(f['distance_to_previous_m'] or 0) * 100:.1f}",
-            f"{f['thrust_alignment']:.3f}",
-            f"{np.degrees(f['top_slope_rad']):.1f}",
-            f"{d.displacement_m * 1000:.2f}",
-        )
-    console.print(table, width=None if console.is_terminal else 150)
-    verdict = "[green]stands[/green]" if report.passed else "[red]does not stand[/red]"
-    console.print(
-        f"{m['stones_placed']} stones, stopped: {m['stop_reason']}; height {m['height_m'] * 100:.1f} cm; "
-        f"{m['candidates']} candidates, {m['planning_seconds']:.0f} s; rebuilt from plan.json it {verdict} "
-        f"(largest displacement {report.max_displacement_m * 1000:.1f} mm in 5 s)",
-        soft_wrap=True,
-    )
-    for p in paths.values():
-        console.print(f"wrote {p}")
-    return 0
 
 
 # ---------------------------------------------------------------------------------------------
@@ -180,12 +95,13 @@ def cmd_bench_towers(args) -> int:
         tune_weighted,
         write_reports,
     )
-    from drystack.cli import console, load_stones, progress_bar
+    from drystack.commands import load_stones
+    from drystack.console import console, progress_bar
     from drystack.fileio import atomic_write_json
 
     executor = Executor(args.executor, args.workers, args.address)
     methods = _methods(args.methods)
-    tower, config = _tower_setup(args)
+    tower, config = tower_setup(args)
     stones = load_stones(args)
     out = Path(args.out)
     experiment = Experiment(tuple(stones), seed=args.seed, tower=tower, config=config)
@@ -257,10 +173,11 @@ def cmd_bench_ablation(args) -> int:
     from drystack.bench.ablation import write_ablation_reports as write_reports
     from drystack.bench.executor import Executor
     from drystack.bench.towers import summarise
-    from drystack.cli import console, load_stones
+    from drystack.commands import load_stones
+    from drystack.console import console
 
     executor = Executor(args.executor, args.workers, args.address)
-    tower, config = _tower_setup(args)
+    tower, config = tower_setup(args)
     table = variants(config)
     names = _variant_names(args.variants, table)
     experiment = AblationExperiment(tuple(load_stones(args)), args.seed, tower, config)
@@ -328,7 +245,8 @@ def cmd_bench_wall_ablation(args) -> int:
         wanted_rows,
         write_wall_ablation_reports,
     )
-    from drystack.cli import console, err_console, load_stones, progress_bar
+    from drystack.commands import load_stones
+    from drystack.console import console, err_console, progress_bar
     from drystack.errors import DrystackError
     from drystack.planner import PlannerConfig
     from drystack.support import SupportConfig
@@ -447,7 +365,7 @@ def _run_towers(experiment, methods, towers: int, out: Path, executor, write_rep
     output is not a terminal). The reports are rewritten after every tower, from the towers of
     ``methods`` kept so far, so that a run killed (not only interrupted) leaves them current."""
     from drystack.bench.towers import read_rows, run_experiment
-    from drystack.cli import err_console, progress_bar
+    from drystack.console import err_console, progress_bar
 
     wanted = set(methods)
 
@@ -483,7 +401,7 @@ def _run_towers(experiment, methods, towers: int, out: Path, executor, write_rep
 
 
 def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
-    from drystack.cli import err_console
+    from drystack.console import err_console
 
     update(i, calls)
     if not err_console.is_terminal:
@@ -567,10 +485,10 @@ def _note(args, rows) -> str:
 # ---------------------------------------------------------------------------------------------
 
 
-def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
+def tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
     """The tower planner's options; ``weights``: also the weighted cost's (not the
     ablation's, whose variants are all the paper's filter)."""
-    from drystack.cli import add_physics_rate
+    from drystack.commands import add_physics_rate
     from drystack.feasible import DYNAMICS, FeasibleConfig
     from drystack.stones import STONE_ORDERS
     from drystack.support import SUPPORT_METHODS, SupportConfig
@@ -643,37 +561,10 @@ def _tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
         )
 
 
-def register(subparsers, bench_subparsers) -> None:
-    """Add ``drystack tower`` and ``drystack bench towers`` to the ``drystack`` parser."""
-    from drystack.cli import add_stone_source
-    from drystack.policies import EXTRA_TOWER_METHODS, TOWER_METHODS
-
-    tw = subparsers.add_parser(
-        "tower",
-        help="plan one vertical tower with a method of the tower experiment; plan, picture, verify",
-        description=(
-            "Plan a vertical tower (Section 4.2.1): each stone on top of the previous one, chosen "
-            "by METHOD among its feasible poses; write plan.json, tower.png and tower.glb, then "
-            "rebuild the plan from its file and check that it stands."
-        ),
-    )
-    add_stone_source(tw)
-    tw.add_argument("--method", choices=(*TOWER_METHODS, *EXTRA_TOWER_METHODS), default="proposed")
-    _tower_options(tw)
-    tw.add_argument(
-        "--no-local-search",
-        action="store_true",
-        help="weighted: skip the local pose search around the best candidate",
-    )
-    tw.add_argument(
-        "--workers",
-        type=positive_int,
-        default=1,
-        help="processes that evaluate each placement's candidates (the same plan, bit for bit)",
-    )
-    tw.add_argument("--gif", action="store_true", help="also write tower.gif of the build order")
-    tw.add_argument("--out", required=True, metavar="DIR")
-    tw.set_defaults(func=cmd_tower)
+def register(bench_subparsers) -> None:
+    """Add ``drystack bench towers``, ``... ablation`` and ``... wall-ablation`` to the
+    ``drystack`` parser."""
+    from drystack.commands import add_stone_source
 
     bt = bench_subparsers.add_parser(
         "towers",
@@ -694,7 +585,7 @@ def register(subparsers, bench_subparsers) -> None:
         help="all (the paper's eight), or a comma-separated list of methods (lookahead too)",
     )
     bt.add_argument("--towers", type=positive_int, default=150, help="towers per method")
-    _tower_options(bt)
+    tower_options(bt)
     bt.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
     bt.add_argument(
         "--executor",
@@ -726,7 +617,7 @@ def register(subparsers, bench_subparsers) -> None:
     add_stone_source(ab)
     ab.add_argument("--variants", default="all", help="all, or a comma-separated list")
     ab.add_argument("--towers", type=positive_int, default=60, help="towers per variant")
-    _tower_options(ab, weights=False)
+    tower_options(ab, weights=False)
     ab.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
     ab.add_argument("--executor", choices=("local", "ray"), default="local")
     ab.add_argument("--address", metavar="ADDR", help="a running Ray cluster")

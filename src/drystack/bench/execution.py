@@ -17,7 +17,8 @@ from pathlib import Path
 from drystack.argtypes import non_negative_float, positive_float, positive_int
 
 # drystack.cli imports this module while it builds its parser, so everything heavy of
-# drystack's (cli included) is imported inside the command functions.
+# drystack's is imported inside the command functions. It never imports the CLI: its shared
+# helpers are drystack.console's and drystack.commands'.
 
 
 # ---------------------------------------------------------------------------------------------
@@ -210,7 +211,7 @@ def _error_flags(args) -> list[str]:
 def cmd_execute(args) -> int:
     import json
 
-    from drystack.cli import console, progress_bar
+    from drystack.console import console, progress_bar
     from drystack.execute import execute, markdown
     from drystack.fileio import atomic_write_json, atomic_write_text, json_ready
     from drystack.plan import load_plan
@@ -547,7 +548,7 @@ def bench_report(results: dict, command: str, seconds: float) -> tuple[dict, str
 def cmd_bench_execution(args) -> int:
     import time
 
-    from drystack.cli import console, err_console, progress_bar
+    from drystack.console import console, err_console, progress_bar
     from drystack.errors import DrystackError
     from drystack.fileio import atomic_write_json, atomic_write_text, json_ready
     from drystack.plan import load_plan

@@ -7,33 +7,13 @@ reads, in SI units, quaternions ``xyzw``, files written atomically.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 from drystack.errors import DrystackError
-from drystack.geometry import Pose
+from drystack.exports.build_order import Placement, placements
 from drystack.plan import Plan
-from drystack.stones import Stone
 
-
-@dataclass(frozen=True)
-class Placement:
-    """Step ``order`` (0 the first) of a plan: ``stone`` at ``pose`` (its CoM frame in the
-    world), in ``course`` with ``role``."""
-
-    order: int
-    stone: Stone
-    pose: Pose
-    course: int
-    role: str
-
-
-def placements(plan: Plan) -> list[Placement]:
-    """The plan's steps in build order, each with its stone."""
-    return [
-        Placement(k, plan.stones[s.stone], s.pose, s.course, s.role)
-        for k, s in enumerate(plan.steps)
-    ]
+__all__ = ["FORMATS", "Placement", "export_plan", "placements"]
 
 
 FORMATS = {

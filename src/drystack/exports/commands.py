@@ -5,7 +5,7 @@ from __future__ import annotations
 
 
 def cmd_export(args) -> int:
-    from drystack.cli import console
+    from drystack.console import console
     from drystack.exports import export_plan
     from drystack.plan import load_plan
 

@@ -33,7 +33,7 @@ def _compas():
 
 def compas_data(plan: Plan) -> dict:
     """The plan as a dict of COMPAS objects and plain values (see the module's docstring)."""
-    from drystack.exports import placements
+    from drystack.exports.build_order import placements
 
     _, Mesh, Frame = _compas()
     stones = []

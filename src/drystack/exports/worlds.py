@@ -134,7 +134,7 @@ def ground_urdf(friction: float) -> str:
 def export_urdf(plan: Plan, out: str | Path) -> Path:
     """Write the plan's placed stones as a URDF world into the folder ``out`` (see the
     module's docstring); returns ``out/world.json``."""
-    from drystack.exports import placements
+    from drystack.exports.build_order import placements
 
     out = Path(out)
     physics = planned_physics(plan)
@@ -200,7 +200,7 @@ def _bullet_contact(friction: float) -> str:
 def export_sdf(plan: Plan, out: str | Path) -> Path:
     """Write the plan's placed stones as an SDF world into the folder ``out`` (see the
     module's docstring); returns ``out/world.sdf``."""
-    from drystack.exports import placements
+    from drystack.exports.build_order import placements
 
     out = Path(out)
     physics = planned_physics(plan)

@@ -7,8 +7,9 @@ import json
 
 from drystack.argtypes import non_negative_float, positive_float, positive_int
 
-# drystack.cli imports this module while it builds its parser, so everything of drystack's
-# (cli included) is imported inside the command functions.
+# drystack.cli imports this module while it builds its parser, so everything of drystack's is
+# imported inside the command functions. It never imports the CLI: its shared helpers are
+# drystack.console's and drystack.commands'.
 
 
 # ---------------------------------------------------------------------------------------------
@@ -19,7 +20,7 @@ def cmd_detect(args) -> int:
     import numpy as np
     from rich.table import Table
 
-    from drystack.cli import console
+    from drystack.console import console
     from drystack.fileio import atomic_write_json
     from drystack.geometry import Pose
     from drystack.perception.clouds import load_views
@@ -73,7 +74,7 @@ def _stone_sets(args) -> dict[str, list]:
     prefixes (``block-003``) when every id has one."""
     from pathlib import Path
 
-    from drystack.cli import load_stones
+    from drystack.commands import load_stones
     from drystack.stonegen import KINDS
 
     if args.stones:
@@ -96,7 +97,7 @@ def cmd_bench_perception(args) -> int:
     import numpy as np
     from rich.table import Table
 
-    from drystack.cli import console, progress_bar
+    from drystack.console import console, progress_bar
     from drystack.fileio import atomic_write_json
     from drystack.perception.bench import BenchConfig, experiment, table_rows
     from drystack.perception.camera import DepthNoise, PoseError, ViewPlan
@@ -179,7 +180,7 @@ def register(subparsers, bench_subparsers) -> None:
     det.add_argument("--json", action="store_true", help="print the JSON result instead")
     det.set_defaults(func=cmd_detect)
 
-    from drystack.cli import add_stone_source
+    from drystack.commands import add_stone_source
 
     bp = bench_subparsers.add_parser(
         "perception",

@@ -5,7 +5,7 @@ from __future__ import annotations
 
 
 def cmd_view(args) -> int:
-    from drystack.cli import console
+    from drystack.console import console
     from drystack.plan import load_plan
     from drystack.view import write_page
 
