@@ -110,7 +110,7 @@ class CandidatePool:
         return run
 
     def start_bare_motion(self, world: World, bodies: list[int], config) -> BareMotionJob:
-        """Start :func:`drystack.planner.bare_motion` of ``bodies`` in a copy of ``world``
+        """Start :func:`drystack.motion.bare_motion` of ``bodies`` in a copy of ``world``
         built from its snapshot (``config``: the planner's settings) on a worker, and return
         at once; the job's :meth:`~BareMotionJob.stand` and :meth:`~BareMotionJob.all` wait
         for what they need. A copy built in the planner's own process from the same snapshot
@@ -288,7 +288,7 @@ class _Job:
 
 class BareMotionJob(_Job):
     """A structure's own motion being measured by a pool's worker
-    (:meth:`CandidatePool.start_bare_motion`): a :class:`drystack.planner.BareMotion`."""
+    (:meth:`CandidatePool.start_bare_motion`): a :class:`drystack.motion.BareMotion`."""
 
     name = "bare"
     _stand: dict[int, float] | None = None
@@ -381,7 +381,7 @@ def _serve_job(msg: tuple, stones: dict[tuple, Stone], answer: Connection) -> bo
     ``bare`` job answers ("stand", {body: m}) as soon as the stand is measured, then ("ok",
     [stand, tilts...]); a ``stand`` job ("ok", {body: m}); either ("error", message) if it
     fails. False if the planner has gone."""
-    from drystack.planner import bare_motion
+    from drystack.motion import bare_motion
 
     _, kind, snapshot, keys, new, physics, *args = msg
     gone = []  # the planner, when an answer could not be sent

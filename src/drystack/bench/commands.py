@@ -1,6 +1,6 @@
-"""Command-line entries of the tower and wall experiments (``drystack bench towers``,
-``... ablation``, ``... wall-ablation``) and the tower planner's options, which
-``drystack tower`` (:mod:`drystack.cli.tower`) shares."""
+"""Command-line entries of the tower experiments (``drystack bench towers``, ``drystack bench
+ablation``) and the tower planner's options, which ``drystack tower`` (:mod:`drystack.cli.tower`)
+shares; the wall ablation's are :mod:`drystack.bench.wall_commands`'."""
 
 from __future__ import annotations
 
@@ -179,7 +179,7 @@ def cmd_bench_ablation(args) -> int:
     executor = Executor(args.executor, args.workers, args.address)
     tower, config = tower_setup(args)
     table = variants(config)
-    names = _variant_names(args.variants, table)
+    names = variant_names(args.variants, table)
     experiment = AblationExperiment(tuple(load_stones(args)), args.seed, tower, config)
     out = Path(args.out)
     command = _command(args, "drystack bench ablation", f"--variants {args.variants}")
@@ -221,141 +221,6 @@ def cmd_bench_ablation(args) -> int:
     console.print(shown)
     console.print(f"{time.perf_counter() - t0:.0f} s for the towers run now")
     for p in (out / "towers.csv", md, png):
-        console.print(f"wrote {p}")
-    return 0
-
-
-def cmd_bench_wall_ablation(args) -> int:
-    """``drystack bench wall-ablation``: the variants of the paper's wall filter on the same
-    walls, each verified and shaken."""
-    import math
-    import time
-    from dataclasses import replace
-
-    from rich.table import Table
-
-    from drystack.bench.executor import Executor
-    from drystack.bench.wall_ablation import (
-        MIN_COURSE_STONES,
-        WallAblation,
-        paired_wall_difference,
-        read_wall_rows,
-        run_wall_ablation,
-        summarise_walls,
-        wanted_rows,
-        write_wall_ablation_reports,
-    )
-    from drystack.commands import load_stones
-    from drystack.console import console, err_console, progress_bar
-    from drystack.errors import DrystackError
-    from drystack.planner import PlannerConfig
-    from drystack.support import SupportConfig
-    from drystack.targets import Wall
-
-    executor = Executor(args.executor, args.workers, args.address)
-    try:
-        wall = Wall(length_m=args.length, thickness_m=args.thickness, courses=args.courses)
-    except ValueError as e:
-        raise DrystackError(str(e)) from None
-    base = PlannerConfig()
-    config = replace(
-        base,
-        support=SupportConfig(method=args.support or base.support.method),
-        max_trials=args.max_trials or base.max_trials,
-    )
-    if not args.stones and not args.generate:
-        args.generate = "shale:24"  # the demo's stone set
-    experiment = WallAblation(
-        tuple(load_stones(args)),
-        args.seed,
-        wall,
-        config,
-        shake_amplitude_m=args.shake_mm / 1000,
-        shake_frequency_hz=args.shake_hz,
-    )
-    table = experiment.variants()
-    names = _variant_names(args.variants, table)
-    out = Path(args.out)
-    address = f" --address {args.address}" if args.address else ""
-    command = (
-        f"drystack bench wall-ablation --variants {args.variants} --walls {args.walls} "
-        f"{_source(args)} --seed {args.seed} --length {args.length:g} --thickness "
-        f"{args.thickness:g} --courses {args.courses} --support {config.support.method} "
-        f"--max-trials {config.max_trials} --shake-mm {args.shake_mm:g} --shake-hz "
-        f"{args.shake_hz:g} --executor {args.executor}{address} --workers {args.workers} "
-        f"--out {args.out}"
-    )
-    e = experiment
-
-    def note(rows):
-        return (
-            f"{len(rows)} walls; wall i of every variant has the same seed. Stones: those that "
-            f"stood, within {1000 * e.verify_tolerance_m:g} mm of their planned poses after "
-            f"{e.verify_seconds:g} s rebuilt from the plan (planned: all the plan placed). "
-            f"Complete: every course with at least {MIN_COURSE_STONES} stones. Verified: every "
-            f"stone stood. Shake: {args.shake_mm:g} mm at {args.shake_hz:g} Hz across the wall "
-            f"for {e.shake_seconds:g} s. Command: `{command}`."
-        )
-
-    def write(rows):
-        return write_wall_ablation_reports(rows, table, out, note(rows))
-
-    t0 = time.perf_counter()
-    with progress_bar("walls", len(names) * args.walls) as update:
-
-        def progress(done, total, row):
-            update(done, total)
-            if row is not None:
-                write(wanted_rows(read_wall_rows(out / "walls.csv"), names, args.walls))
-                if not err_console.is_terminal:
-                    err_console.print(
-                        f"[{done}/{total}] {row['variant']} wall {row['wall']}: {row['per_course']} "
-                        f"(verify {'pass' if row['verified'] else 'FAIL'}, shake "
-                        f"{'survived' if row['shake_survived'] else 'failed'}, {row['seconds']:.0f} s)",
-                        highlight=False,
-                        markup=False,
-                        soft_wrap=True,
-                    )
-
-        try:
-            rows = run_wall_ablation(experiment, names, args.walls, out, executor, progress)
-        except KeyboardInterrupt:
-            kept = wanted_rows(read_wall_rows(out / "walls.csv"), names, args.walls)
-            write(kept)
-            err_console.print(
-                f"interrupted: {len(kept)} walls kept in {out / 'walls.csv'}; run the same command to resume"
-            )
-            raise
-    md, png = write(rows)
-    shown = Table(title=f"Ablation of the wall filter ({args.walls} walls per variant)")
-    for col in (
-        "variant",
-        "walls",
-        "mean stones",
-        "minus paper (paired)",
-        "complete",
-        "verified",
-        "shake",
-    ):
-        shown.add_column(col, justify="left" if col == "variant" else "right")
-    for s in summarise_walls(rows, list(table)):
-        _, d, h = paired_wall_difference(rows, s.variant, "paper")
-        shown.add_row(
-            s.variant,
-            str(s.walls),
-            f"{s.mean_stones:.2f}",
-            ""
-            if s.variant == "paper" or math.isnan(d)
-            else f"{d:+.2f}"
-            if math.isnan(h)
-            else f"{d:+.2f} ({d - h:+.2f} to {d + h:+.2f})",
-            f"{s.complete}/{s.walls}",
-            f"{s.verified}/{s.walls}",
-            f"{s.shake_survived}/{s.walls}",
-        )
-    console.print(shown)
-    console.print(f"{time.perf_counter() - t0:.0f} s for the walls run now")
-    for p in (out / "walls.csv", md, png):
         console.print(f"wrote {p}")
     return 0
 
@@ -414,7 +279,7 @@ def _tuning_call(update, i: int, calls: int, w, y: float) -> None:
         )
 
 
-def _variant_names(spec: str, table: dict) -> list[str]:
+def variant_names(spec: str, table: dict) -> list[str]:
     """The ablation variants ``spec`` names (``all`` or a comma-separated list), each once."""
     from drystack.errors import DrystackError
 
@@ -427,7 +292,7 @@ def _variant_names(spec: str, table: dict) -> list[str]:
     return list(dict.fromkeys(names))
 
 
-def _source(args, default: str = "shale:23") -> str:
+def source_of(args, default: str = "shale:23") -> str:
     """The stone source of a command line: ``--stones DIR [--scale S]`` or ``--generate``."""
     if args.stones:
         return f"--stones {args.stones}" + (f" --scale {args.scale:g}" if args.scale else "")
@@ -438,7 +303,7 @@ def _command(args, head: str = "drystack bench towers", selection: str | None = 
     """The command line (``head``: ``drystack bench towers`` or ``... ablation``, which has
     ``selection`` instead of ``--methods`` and no tuning) of these arguments, every option
     spelt out."""
-    source = _source(args)
+    source = source_of(args)
     tuning = selection is None
     parts = [
         head,
@@ -562,8 +427,8 @@ def tower_options(p: argparse.ArgumentParser, weights: bool = True) -> None:
 
 
 def register(bench_subparsers) -> None:
-    """Add ``drystack bench towers``, ``... ablation`` and ``... wall-ablation`` to the
-    ``drystack`` parser."""
+    """Add ``drystack bench towers`` and ``drystack bench ablation`` to the ``drystack``
+    parser."""
     from drystack.commands import add_stone_source
 
     bt = bench_subparsers.add_parser(
@@ -623,48 +488,3 @@ def register(bench_subparsers) -> None:
     ab.add_argument("--address", metavar="ADDR", help="a running Ray cluster")
     ab.add_argument("--out", required=True, metavar="DIR")
     ab.set_defaults(func=cmd_bench_ablation)
-
-    from drystack.planner import PlannerConfig
-    from drystack.support import SUPPORT_METHODS
-    from drystack.targets import Wall
-
-    planner, w = PlannerConfig(), Wall()
-    wa = bench_subparsers.add_parser(
-        "wall-ablation",
-        help="the paper's wall filter with each filter removed, reordered, other support",
-        description=(
-            "Plan WALLS walls per variant of the paper's wall filter (each of Filters 1-5 "
-            "removed, the five reversed, no filter, the other support polygon, the broadest stones "
-            "tried first), wall i of every "
-            "variant from the same seed; verify and shake each, and write walls.csv, "
-            "wall-ablation.md and wall-ablation.png to --out. An interrupted run resumes: run "
-            "the same command again. Default stones: --generate shale:24 (the demo's)."
-        ),
-    )
-    add_stone_source(wa)
-    wa.add_argument("--variants", default="all", help="all, or a comma-separated list")
-    wa.add_argument("--walls", type=positive_int, default=6, help="walls per variant")
-    wa.add_argument("--seed", type=int, default=0)
-    wa.add_argument("--length", type=positive_float, default=w.length_m, help="wall length, m")
-    wa.add_argument("--thickness", type=positive_float, default=w.thickness_m, help="m")
-    wa.add_argument("--courses", type=positive_int, default=w.courses)
-    wa.add_argument(
-        "--support",
-        choices=SUPPORT_METHODS,
-        default=None,
-        help=f"the planner's support polygon (default {planner.support.method}; the variant "
-        "support-... uses the other)",
-    )
-    wa.add_argument(
-        "--max-trials",
-        type=positive_int,
-        default=None,
-        help=f"stones tried per placement (default {planner.max_trials})",
-    )
-    wa.add_argument("--shake-mm", type=positive_float, default=2.0, help="shake amplitude, mm")
-    wa.add_argument("--shake-hz", type=positive_float, default=2.0, help="shake frequency, Hz")
-    wa.add_argument("--workers", type=positive_int, default=1, help="parallel processes")
-    wa.add_argument("--executor", choices=("local", "ray"), default="local")
-    wa.add_argument("--address", metavar="ADDR", help="a running Ray cluster")
-    wa.add_argument("--out", required=True, metavar="DIR")
-    wa.set_defaults(func=cmd_bench_wall_ablation)

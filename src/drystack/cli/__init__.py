@@ -51,6 +51,7 @@ def build_parser() -> argparse.ArgumentParser:
     ``drystack --help`` lists them."""
     from drystack.bench.commands import register as register_experiments
     from drystack.bench.execution import register as register_execution
+    from drystack.bench.wall_commands import register as register_wall_experiments
     from drystack.cli import feasible, stones, tower, verify, wall
     from drystack.exports.commands import register as register_export
     from drystack.perception.commands import register as register_perception
@@ -76,6 +77,7 @@ def build_parser() -> argparse.ArgumentParser:
     register_perception(sub, bench_sub)
     tower.register(sub)
     register_experiments(bench_sub)
+    register_wall_experiments(bench_sub)
     register_execution(sub, bench_sub)
     register_export(sub)
     register_view(sub)
