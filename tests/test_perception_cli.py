@@ -199,6 +199,47 @@ def test_bench_perception_reports_each_kind(capsys):
     assert len(data["trials"]) == 2 and data["config"]["view_plan"]["views"] == 4
 
 
-def test_view_names_carry_into_messages():
-    v = View(np.zeros((0, 3)), Pose(), name="left.ply")
-    assert v.name == "left.ply" and v.world_points().shape == (0, 3)
+def _table_only(camera_pose: Pose) -> np.ndarray:
+    """Camera-frame points of a bare table (the plane z = 0, 30 cm square, 4 mm pitch) seen
+    from ``camera_pose``: a view with no stone in it."""
+    g = np.arange(-0.15, 0.15, 0.004)
+    x, y = np.meshgrid(g, g)
+    world = np.stack([x.ravel(), y.ravel(), np.zeros(x.size)], axis=1)
+    return camera_pose.inverse().apply(world)
+
+
+def test_view_names_carry_into_messages(capture, tmp_path, capsys, shale_stones):
+    from drystack.errors import DrystackError
+    from drystack.perception.pipeline import PerceptionConfig, detect_pose, stone_cluster
+
+    folder, clouds, mesh, _, views = capture
+    # the pipeline names the view it could not use, by the name the view carries
+    bare = View(_table_only(views[0].camera_pose), views[0].camera_pose, name="left.ply")
+    with pytest.raises(DrystackError, match=r"^left\.ply: nothing stands on the table"):
+        stone_cluster(bare, PerceptionConfig())
+    with pytest.raises(DrystackError, match=r"^left\.ply: the point cloud is empty"):
+        stone_cluster(View(np.zeros((0, 3)), Pose(), name="left.ply"), PerceptionConfig())
+
+    # from files: each view is named by its file, and the bare one (third of five) is the
+    # one skipped, by that name, while the others are used
+    paths = write_views(views, tmp_path)
+    left = tmp_path / "left.ply"
+    _write_ply(left, bare.points, None)
+    poses = json.loads((tmp_path / "camera_poses.json").read_text())
+    poses["poses"].append({"cloud": "left.ply", **views[0].camera_pose.to_json()})
+    (tmp_path / "camera_poses.json").write_text(json.dumps(poses))
+    order = [*paths[:2], left, *paths[2:]]
+    loaded = load_views(order, tmp_path / "camera_poses.json")
+    assert [v.name for v in loaded] == [str(p) for p in order]
+    result = detect_pose(loaded, shale_stones[1])
+    skipped = [r for r in result.reasons if r.startswith("view skipped")]
+    assert len(skipped) == 1, result.reasons
+    assert skipped[0].startswith(f"view skipped: {left}: nothing stands on the table")
+    assert str(left) not in (*result.views_used, *result.views_rejected)
+    assert set(result.views_used) | set(result.views_rejected) == {str(p) for p in paths}
+    assert result.trustworthy
+
+    # and the command says which file it was, in its one-line error
+    assert _detect(tmp_path, [left], mesh) == 2
+    err = _error(capsys)
+    assert f"{left}: nothing stands on the table" in err

@@ -101,20 +101,48 @@ def test_the_same_seed_gives_the_same_tower(short_tower, shale_stones):
     ]
 
 
+def _cost_of(policy, step) -> float:
+    """The policy's cost of a placed step, from the features its plan records."""
+    from drystack.features import Features
+
+    f = {k: tuple(v) if isinstance(v, list) else v for k, v in step.features.items()}
+    return policy.cost(Features(**f))
+
+
 def test_weighted_cost_runs_the_local_search_and_never_ends_worse(shale_stones):
     policy = tower_policy("weighted")
     plan = plan_tower(shale_stones, TOWER, policy, CONFIG, seed=5)
-    assert plan.metrics["local_search_drops"] > 0
-    searches = [
+    placing = [  # the search of the trial that placed each stone
+        next(t["local_search"] for t in r["trials"] if t["stone"] == r["placed"])
+        for r in plan.metrics["placements"]
+    ]
+    searches = [  # every trial whose candidates gave the policy a choice
         t["local_search"]
         for r in plan.metrics["placements"]
         for t in r["trials"]
         if "local_search" in t
     ]
-    assert searches and all(s["cost_after"] <= s["cost_before"] for s in searches)
+    assert len(plan.steps) == len(placing) == 2 and len(searches) >= 2
+    assert plan.metrics["local_search_drops"] == sum(s["evaluations"] for s in searches) > 0
+    # never worse than the candidate it started from, and better where it says so
+    for s in searches:
+        assert s["cost_after"] <= s["cost_before"]
+        assert s["improved"] == (s["cost_after"] < s["cost_before"])
+    assert plan.metrics["local_search_improved"] == sum(s["improved"] for s in searches) >= 1
     # what was placed is what the search found: its cost is the recorded one
-    last = [s for s in searches][-1]
-    assert len(plan.steps) >= 1 and last["evaluations"] >= 1
+    for step, s in zip(plan.steps, placing):
+        assert _cost_of(policy, step) == pytest.approx(s["cost_after"], rel=1e-12)
+    # the search starts from the policy's own choice: without it, the first stone is placed
+    # at the cost the search started from, and with it at a lower one (the same draws up to
+    # then: the search uses no random numbers)
+    bare = plan_tower(
+        shale_stones, TOWER, tower_policy("weighted", local_search=False), CONFIG, seed=5
+    )
+    assert bare.metrics["local_search_drops"] == 0 and bare.steps[0].stone == plan.steps[0].stone
+    assert _cost_of(policy, bare.steps[0]) == pytest.approx(placing[0]["cost_before"], rel=1e-12)
+    assert placing[0]["improved"] and _cost_of(policy, plan.steps[0]) < _cost_of(
+        policy, bare.steps[0]
+    )
 
 
 # -- the experiment -------------------------------------------------------------------------------
@@ -344,7 +372,7 @@ def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower
 
 
 def test_drystack_verify_rebuilds_and_shakes_at_the_recorded_rate(
-    short_tower, tmp_path, monkeypatch
+    short_tower, tmp_path, monkeypatch, capsys
 ):
     import drystack.verify as verify_module
     from drystack.cli import main
@@ -361,10 +389,27 @@ def test_drystack_verify_rebuilds_and_shakes_at_the_recorded_rate(
             return _real(*args, **kwargs)
 
         monkeypatch.setattr(verify_module, name, spy)
-    assert main(
-        ["verify", str(path), "--seconds", "1", "--shake-mm", "1", "--shake-seconds", "1"]
-    ) in (0, 1)
-    assert rates == [pytest.approx(1 / 480)] * 2
+
+    def verify(*shake: str) -> tuple[int, dict]:
+        code = main(
+            ["verify", str(path), "--seconds", "1", "--shake-seconds", "1", "--json", *shake]
+        )
+        return code, json.loads(capsys.readouterr().out)
+
+    # the two-stone tower stands (it moves well under a tenth of a millimetre) and a 1 mm
+    # shake at 2 Hz (0.16 m/s^2) leaves it as it stands: exit 0
+    code, out = verify("--shake-mm", "1")
+    assert code == 0 and rates == [pytest.approx(1 / 480)] * 2
+    assert out["verify"]["passed"] and out["verify"]["max_displacement_m"] < 1e-4
+    assert not out["shake"]["failed"] and out["shake"]["max_displacement_m"] < 1e-3
+    # a 40 mm shake at 4 Hz (25 m/s^2, far beyond what friction holds) throws a stone off
+    # within the second, though the tower still stands: exit 1, for the shake
+    rates.clear()
+    code, out = verify("--shake-mm", "40", "--shake-hz", "4")
+    assert code == 1 and rates == [pytest.approx(1 / 480)] * 2
+    assert out["verify"]["passed"]
+    assert out["shake"]["failed"] and out["shake"]["first_stone"] in {s.stone for s in fast.steps}
+    assert out["shake"]["failure_time_s"] < 1.0
 
 
 def test_a_run_without_weights_takes_them_until_a_weighted_tower_ran(tmp_path, shale_stones):

@@ -135,7 +135,7 @@ def test_a_wall_of_candidates_settled_on_a_frozen_structure_stands_rebuilt(shale
     plan = plan_wall(shale_stones, wall, config=replace(CONFIG, feasible=frozen), seed=4)
     assert plan.parameters["planner"]["feasible"]["dynamics"] == "frozen"
     assert len(plan.stones_per_course()) == 2  # the second course's stones were committed
-    # this short wall (seed 4) stands rebuilt; taller ones may not (README, "A frozen structure")
+    # this short wall (seed 4) stands rebuilt; taller ones may not (docs/speed.md, "A frozen structure")
     assert verify(plan, seconds=2.0).passed
 
 

@@ -149,7 +149,7 @@ class PlannerConfig:
     friction anchors as well (:attr:`~drystack.physics.PhysicsConfig.friction_anchor`), which
     stop the creep, that wall got six full courses, 11 / 10 / 11 / 10 / 11 / 11, and verifies
     with anchors (not at the default engine: a fifth-course block moves more than 10 mm;
-    README, "Speed"). With a pool of workers the structure's motion is measured by a worker
+    docs/speed.md, "The 1 m, 6-course wall"). With a pool of workers the structure's motion is measured by a worker
     while this process runs the commit's stand test, and (baseline or not) the fresh stand by
     another while it runs the tilts."""
 

@@ -279,7 +279,7 @@ class RobustTowerFilter(TowerFilter):
     ``seconds``, along x and along y, :func:`~drystack.verify.shake`) and records how far its
     stones moved (``Candidate.shake_m``, the larger of the two); the least wins (ties at
     random). A stack that rocks under a small shake is one the next stone's landing topples,
-    which is what ends tall block towers (README, "What ends block towers"). Unmeasured
+    which is what ends tall block towers (docs/towers.md, "What ends block towers"). Unmeasured
     survivors are chosen only when none was measured."""
 
     name = "broad-robust"
@@ -352,7 +352,7 @@ class LookaheadTowerFilter(TowerFilter):
     the next stones find the most poses: the tower planner looks ahead (as for
     :class:`LookaheadPolicy`, :class:`~drystack.towers.LookaheadConfig`) at the survivors only,
     and tries another stone first when the best of them offers the next stones none. Tall block
-    towers stop because nothing dropped on them stays (README, "What ends block towers"): this
+    towers stop because nothing dropped on them stays (docs/towers.md, "What ends block towers"): this
     ranks the filter's poses by that. Survivors not looked at, or that did not stand, are never
     chosen; ties at random. After a failed commit the filter runs again on the poses left, as
     the other filters do; where none of its new survivors was looked at, the stone is given
