@@ -82,8 +82,8 @@ def test_with_the_fresh_check_a_commit_needs_the_tower_to_stand_rebuilt(shale_st
 
     calls = []
 
-    def falls(self, bodies, seconds, tolerance_m):
-        calls.append((len(bodies), seconds))
+    def falls(self, bodies, seconds, tolerance_m, allowance=None):
+        calls.append((len(bodies), seconds, allowance))
         return False
 
     monkeypatch.setattr(World, "stands_rebuilt", falls)
@@ -91,7 +91,7 @@ def test_with_the_fresh_check_a_commit_needs_the_tower_to_stand_rebuilt(shale_st
     assert not calls  # off by default
     config = replace(CONFIG, fresh_stand_s=1.5)
     plan = plan_tower(shale_stones, TOWER, tower_policy("proposed"), config, seed=2)
-    assert not plan.steps and calls and all(c == (1, 1.5) for c in calls)
+    assert not plan.steps and calls and all(c == (1, 1.5, None) for c in calls)
 
 
 def test_the_same_seed_gives_the_same_tower(short_tower, shale_stones):

@@ -1,12 +1,12 @@
 """The wall planner end to end, on a short one-course wall (a few seconds per plan)."""
 
 import json
-from dataclasses import replace
-from types import SimpleNamespace
+from dataclasses import dataclass, replace
 
 import numpy as np
 import pytest
 
+from drystack.commit import wall_checks
 from drystack.errors import DrystackError
 from drystack.feasible import FeasibleConfig
 from drystack.plan import load_plan, save_plan
@@ -149,12 +149,18 @@ def test_commits_judged_against_the_structures_own_motion_still_stand(shale_ston
             seen.append((frozenset(self.placed), self._bare_motion().all()))
             return super()._commit(stone, chosen, course)
 
-        def _still(self, poses, allowance=None):
-            allowed.append((set(poses), allowance))
-            return super()._still(poses, allowance)
+    @dataclass(frozen=True)
+    class Allowed:
+        """A check that records the stand's and the tilts' allowances and holds."""
+
+        name = "allowed"
+
+        def failure(self, context):
+            allowed.extend((set(context.bodies), context.allowed(k)) for k in range(5))
 
     config = replace(CONFIG, commit_baseline=True)
-    plan = Recording(shale_stones, replace(WALL, courses=2), None, config, 4).plan()
+    checks = [Allowed(), *wall_checks(config)]
+    plan = Recording(shale_stones, replace(WALL, courses=2), None, config, 4, checks=checks).plan()
     assert plan.parameters["planner"]["commit_baseline"] is True
     assert len(plan.stones_per_course()) == 2
     assert verify(plan, seconds=2.0).passed
@@ -339,27 +345,33 @@ def test_the_shake_check_keeps_a_post_that_a_mild_shake_leaves_and_not_under_a_s
         config = PlannerConfig(shake_commit_m=mm / 1000)
         planner = WallPlanner([post, *spares], Wall(length_m=0.32, courses=1), config=config)
         planner.steps = []  # as plan() starts
-        kept[mm] = planner._survives_shake(post, upright, 0)
+        (check,) = [c for c in planner.checks if c.name == "shake"]
+        kept[mm] = check.holds(planner._plan_so_far(post, upright, 0), config.physics)
     assert kept == {2: True, 20: False}
     on = PlannerConfig(shake_commit_m=0.002).to_json()
     assert on["shake_commit_m"] == 0.002 and on["shake_commit_hz"] == 2.0
     assert not any(k.startswith("shake_commit") for k in PlannerConfig().to_json())
 
 
-def test_a_commit_that_fails_the_shake_check_is_recorded_and_undone(shale_stones, monkeypatch):
+def test_a_commit_that_fails_the_shake_check_is_recorded_and_undone(shale_stones):
     from dataclasses import replace
-
-    from drystack import planner
 
     shaken = []
 
-    def fails(plan, **kwargs):
-        shaken.append(len(plan.steps))
-        return SimpleNamespace(failed=True)
+    @dataclass(frozen=True)
+    class FailingShake:
+        """In place of the shake: records the plan it was given and fails."""
 
-    monkeypatch.setattr(planner, "shake", fails)
+        name = "shake"
+
+        def failure(self, context):
+            shaken.append(len(context.plan().steps))
+            return self.name
+
     config = replace(CONFIG, max_trials=1, max_commits=2, shake_commit_m=0.002)
-    plan = plan_wall(shale_stones, WALL, config=config, seed=4)
+    checks = [c if c.name != "shake" else FailingShake() for c in wall_checks(config)]
+    assert [c.name for c in checks][-1] == "shake"
+    plan = plan_wall(shale_stones, WALL, config=config, seed=4, checks=checks)
     trials = [t for r in plan.metrics["placements"] for t in r["trials"]]
     assert not plan.steps and shaken and all(n == 1 for n in shaken)
     assert any("shake" in t["failed_checks"] for t in trials)

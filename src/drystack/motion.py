@@ -1,7 +1,7 @@
 """How far a structure's stones move on their own in the commit's tests: the stand, and a base
 tilted toward each of the four horizontal directions (:func:`tilt_test`, :func:`bare_motion`),
-as the greedy wall planner's commit (:mod:`drystack.planner`) and its workers
-(:mod:`drystack.parallel`) measure it."""
+as the commit's checks (:mod:`drystack.commit`) and the workers that measure the greedy wall
+planner's baseline (:mod:`drystack.parallel`) run them."""
 
 from __future__ import annotations
 
@@ -10,23 +10,35 @@ from typing import TYPE_CHECKING, Protocol
 
 import numpy as np
 
-from drystack.physics import World
+from drystack.physics import PhysicsConfig, World
 
 if TYPE_CHECKING:
     from drystack.planner_config import PlannerConfig
 
 
-def tilt_test(world: World, bodies: list[int], held, config: PlannerConfig) -> bool:
-    """The commit's tilt test in ``world``: from its state now, the base tilted
-    ``config.tilt_test_deg`` toward each of the four horizontal directions in turn (a lateral
-    pull of g sin(tilt), ``tilt_test_s`` each, the state restored between), ``held(k, start)``
-    ({body: pose at the start of the k-th}) saying whether ``bodies`` held; whether all did,
-    stopping at the first that did not. ``world`` is left in its state before."""
+FOUR_WAYS = ((1, 0), (0, 1), (-1, 0), (0, -1))
+"""The tilts of the greedy wall planner's commit: toward +x, +y, -x, -y, in that order."""
+
+
+def tilted(
+    world: World,
+    bodies: list[int],
+    held,
+    deg: float,
+    seconds: float,
+    physics: PhysicsConfig,
+    directions: tuple[tuple[int, int], ...] = FOUR_WAYS,
+) -> bool:
+    """A tilt test in ``world``: from its state now, the base tilted ``deg`` toward each of
+    ``directions`` ((dx, dy) unit steps) in turn (a lateral pull of g sin(tilt), ``seconds``
+    each, the state restored between), ``held(k, start)`` ({body: pose at the start of the
+    k-th}) saying whether ``bodies`` held; whether all did, stopping at the first that did not.
+    ``world`` is left in its state before, under gravity again."""
     standing = world.save_state()
-    g = config.physics.gravity_m_s2
-    a = np.radians(config.tilt_test_deg)
+    g = physics.gravity_m_s2
+    a = np.radians(deg)
     try:
-        for k, (dx, dy) in enumerate(((1, 0), (0, 1), (-1, 0), (0, -1))):
+        for k, (dx, dy) in enumerate(directions):
             world.restore_state(standing)
             start = {b: world.pose(b) for b in bodies}
             world.pb.setGravity(
@@ -35,14 +47,24 @@ def tilt_test(world: World, bodies: list[int], held, config: PlannerConfig) -> b
                 -g * np.cos(a),
                 physicsClientId=world.client,
             )
-            world.step(int(round(config.tilt_test_s / config.physics.timestep_s)))
+            world.step(int(round(seconds / physics.timestep_s)))
             world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
             if not held(k, start):
                 return False
         return True
+    except BaseException:
+        world.pb.setGravity(0, 0, -g, physicsClientId=world.client)
+        raise
     finally:
         world.restore_state(standing)
         world.remove_state(standing)
+
+
+def tilt_test(world: World, bodies: list[int], held, config: PlannerConfig) -> bool:
+    """The greedy wall planner's tilt test in ``world`` (:func:`tilted`): ``config.tilt_test_deg``
+    toward each of the four horizontal directions (:data:`FOUR_WAYS`), ``tilt_test_s``
+    each."""
+    return tilted(world, bodies, held, config.tilt_test_deg, config.tilt_test_s, config.physics)
 
 
 def bare_motion(

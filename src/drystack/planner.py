@@ -2,8 +2,8 @@
 
 In parts: the settings (:mod:`drystack.planner_config`), the courses (Algorithm 2,
 :mod:`drystack.wall_courses`), the structure's own motion in the commit's tests
-(:mod:`drystack.motion`); here the placements (Algorithm 3), their commit checks and
-:func:`plan_wall`. Every name of those parts that was imported from here still is.
+(:mod:`drystack.motion`), the commit's checks (:mod:`drystack.commit`); here the placements
+(Algorithm 3), what their commits check the checks on, and :func:`plan_wall`. Every name of those parts that was imported from here still is.
 
 Algorithm 2: for each course, place the two corner stones at the course's extrema, then fill the
 middle of the course until no gap worth filling is left. Algorithm 3, for each placement: draw a
@@ -22,18 +22,18 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drystack import __version__
+from drystack.commit import Check, commit_drop, wall_checks
 from drystack.errors import DrystackError
-from drystack.feasible import FeasiblePose, Region, feasible_poses, place
+from drystack.feasible import FeasiblePose, Region, feasible_poses
 from drystack.features import pose_features
 from drystack.geometry import Pose, rotation_angle, translation_distance
 from drystack.motion import BareMotion, MeasuredMotion, bare_motion, tilt_test
-from drystack.physics import World, within
+from drystack.physics import World
 from drystack.plan import Plan, Step
 from drystack.planner_config import HEADER_YAW_SPREAD_DEG, PlannerConfig
 from drystack.policies import WALL_FILTERS, Candidate, PlacementContext, Policy, WallFilter
 from drystack.stones import Stone
 from drystack.targets import PlacedStone, Wall
-from drystack.verify import shake
 from drystack.wall_courses import CourseLayout, fit_bin, span_misfit
 
 if TYPE_CHECKING:
@@ -75,8 +75,8 @@ class PlacementRecord:
 
 class WallPlanner(CourseLayout):
     """Plans a :class:`~drystack.targets.Wall` from a stone set: Algorithm 2's courses
-    (:class:`~drystack.wall_courses.CourseLayout`), Algorithm 3's placements and their commit
-    checks (here)."""
+    (:class:`~drystack.wall_courses.CourseLayout`), Algorithm 3's placements (here) and their
+    commits (:mod:`drystack.commit`)."""
 
     def __init__(
         self,
@@ -87,6 +87,7 @@ class WallPlanner(CourseLayout):
         seed: int = 0,
         progress: Progress | None = None,
         pool: CandidatePool | None = None,
+        checks: list[Check] | None = None,
     ):
         if len(stones) < 2 * wall.courses:
             raise DrystackError(
@@ -102,6 +103,7 @@ class WallPlanner(CourseLayout):
         self.seed = seed
         self.progress = progress
         self.pool = pool
+        self.checks = wall_checks(config) if checks is None else list(checks)
         self.rng = np.random.default_rng(seed)
         self.records: list[PlacementRecord] = []
         self._bare: BareMotion | None = None
@@ -305,9 +307,11 @@ class WallPlanner(CourseLayout):
         )
 
     def _commit(self, stone: Stone, chosen: Candidate, course: int) -> str | None:
-        """Place ``stone`` at the chosen pose and keep it there only if the structure is sound;
-        returns None if kept, else the check it failed (``stand``, ``tilt``, ``fresh``,
-        ``drift`` or ``shake``).
+        """Place ``stone`` at the chosen pose and keep it there only if the structure is sound:
+        if it passes the planner's commit checks (:func:`~drystack.commit.wall_checks` of its
+        settings, or the ``checks`` it was given); returns None if kept, else the check it
+        failed (``stand``, ``tilt``, ``fresh``, ``drift`` or ``shake``), the structure restored
+        as it was before the placement.
 
         Sound: after standing ``commit_seconds``, no placed stone has moved more than
         ``commit_tolerance_m``; and under a base tilt of ``tilt_test_deg`` toward each of the
@@ -316,17 +320,17 @@ class WallPlanner(CourseLayout):
         (a pose that stands only exactly as simulated falls when rebuilt a millimetre off); the
         structure is restored to its state before the test, so the test leaves no trace in the
         plan. It must also stand ``fresh_stand_s`` in a fresh copy of the world
-        (:meth:`~drystack.physics.World.stands_rebuilt`). No
-        placed stone's CoM (the new one's included) may then lie more than
-        ``plan_drift_m`` from its pose in the plan; and with ``shake_commit_m`` the plan so
-        far, rebuilt from its poses, must survive a shake (:meth:`_survives_shake`). If
-        unsound, the structure is restored as it was before the placement.
+        (:meth:`~drystack.physics.World.stands_rebuilt`; with a pool, on a worker while this
+        process runs the tilts). No placed stone's CoM (the new one's included) may then lie
+        more than ``plan_drift_m`` from its pose in the plan; and with ``shake_commit_m`` the
+        plan so far, rebuilt from its poses, must survive a shake
+        (:class:`~drystack.commit.Shake`). With ``commit_baseline`` each test allows each stone
+        the structure's own motion in it (:meth:`_bare_motion`).
         """
         world = self.world
         cfg = self.config
-        dt = cfg.physics.timestep_s
         bare = self._bare_motion() if cfg.commit_baseline else None  # before the stone is in
-        before = world.save_state()
+        body = world.body(stone)
 
         def allowance(k: int) -> dict[int, float]:
             """The structure's own motion in the k-th test (0 the stand, 1-4 the tilts), and
@@ -334,86 +338,35 @@ class WallPlanner(CourseLayout):
             d = bare.stand() if k == 0 else bare.all()[k]
             return d | {body: max((d.get(t, 0.0) for t in chosen.pose.touching), default=0.0)}
 
-        try:
-            out = place(world, stone, chosen.pose, cfg.feasible_for(course))
-            if (
-                out.pose != chosen.pose.pose
-            ):  # the replay is exact; if not, the engine changed under us
-                raise RuntimeError("replaying a feasible pose did not reproduce it")
-            body = world.body(stone)
-            bodies = [*self.placed, body]
-            poses = {b: world.pose(b) for b in bodies}
-            world.step(int(round(cfg.commit_seconds / dt)))
-            failure = None if self._still(poses, bare and allowance(0)) else "stand"
-            fresh_job = None
-            if failure is None and cfg.fresh_stand_s > 0 and self.pool is not None:
-                # the fresh check stands the world as it is now (the tilt and load tests leave
-                # it so): a worker runs it while this process runs the tilts
-                fresh_job = self.pool.start_stand(world, bodies, cfg.fresh_stand_s)
-            if failure is None and cfg.tilt_test_deg > 0:
-                held = tilt_test(
-                    world,
-                    bodies,
-                    lambda k, start: self._still(start, bare and allowance(1 + k)),
-                    cfg,
-                )
-                failure = None if held else "tilt"
-            if failure is None and cfg.fresh_stand_s > 0:
-                # as the next placement's candidates will see it (World.refresh)
-                allowed = bare and allowance(0)
-                if fresh_job is not None and fresh_job.snapshot == world.snapshot():
-                    fresh = within(fresh_job.moves(), cfg.commit_tolerance_m, allowed)
-                else:
-                    fresh = world.stands_rebuilt(
-                        bodies, cfg.fresh_stand_s, cfg.commit_tolerance_m, allowed
-                    )
-                failure = None if fresh else "fresh"
-            if failure is None and cfg.plan_drift_m is not None:
-                planned = {world.body_of(st.stone): st.pose for st in self.steps}
-                planned[body] = chosen.pose.pose
-                on_plan = world.held_still(planned, cfg.plan_drift_m, bare and allowance(0))
-                failure = None if on_plan else "drift"
-            if failure is None and cfg.shake_commit_m > 0:
-                kept = self._survives_shake(stone, chosen.pose.pose, course)
-                failure = None if kept else "shake"
-            if failure is None:
-                return None
-            world.restore_state(before)
-            world.set_static(body, True)
-            return failure
-        finally:
-            world.pb.setGravity(0, 0, -cfg.physics.gravity_m_s2, physicsClientId=world.client)
-            world.remove_state(before)
+        def planned() -> dict[int, Pose]:
+            out = {world.body_of(st.stone): st.pose for st in self.steps}
+            out[body] = chosen.pose.pose
+            return out
+
+        return commit_drop(
+            world,
+            stone,
+            chosen.pose,
+            cfg.feasible_for(course),
+            list(self.placed),
+            self.checks,
+            physics=cfg.physics,
+            plan=lambda: self._plan_so_far(stone, chosen.pose.pose, course),
+            planned=planned,
+            allowance=allowance if bare is not None else None,
+            pool=self.pool,
+        )
 
     def _plan_so_far(self, stone: Stone, pose: Pose, course: int) -> Plan:
         """The plan of the steps so far and ``stone`` at ``pose``, to rebuild."""
         steps = [*self.steps, Step(stone=stone.id, pose=pose, course=course)]
         return Plan(target={}, stones={s.id: s for s in self.stones}, steps=steps, seed=self.seed)
 
-    def _survives_shake(self, stone: Stone, pose: Pose, course: int) -> bool:
-        """Whether the plan so far, with ``stone`` at ``pose``, rebuilt in a fresh world
-        from its poses, survives :func:`~drystack.verify.shake` across the wall
-        (``shake_commit_m`` at ``shake_commit_hz`` for ``shake_commit_s``, no stone more than
-        ``shake_commit_tolerance_m`` off): the shake test of a finished wall, on the wall so far."""
-        cfg = self.config
-        report = shake(
-            self._plan_so_far(stone, pose, course),
-            amplitude_m=cfg.shake_commit_m,
-            frequency_hz=cfg.shake_commit_hz,
-            seconds=cfg.shake_commit_s,
-            tolerance_m=cfg.shake_commit_tolerance_m,
-            physics=cfg.physics,
-        )
-        return not report.failed
-
     def _world_copy(self) -> World:
         """A copy of the planning world built from its stones' state
         (:meth:`~drystack.physics.World.from_snapshot`), for tests that must leave it as it is."""
         stones = {s.id: s for s in self.stones}
         return World.from_snapshot(self.world.snapshot(), stones, self.config.physics)
-
-    def _still(self, poses: dict, allowance: dict[int, float] | None = None) -> bool:
-        return self.world.held_still(poses, self.config.commit_tolerance_m, allowance)
 
     def _bare_motion(self) -> BareMotion:
         """With ``commit_baseline``: how far (m) each placed stone moves when the structure as
@@ -511,7 +464,9 @@ def plan_wall(
     seed: int = 0,
     progress: Progress | None = None,
     pool: CandidatePool | None = None,
+    checks: list[Check] | None = None,
 ) -> Plan:
     """Plan a wall (Algorithm 2); see :class:`WallPlanner`. A ``pool`` of workers evaluates
-    each placement's candidates in parallel; the plan is the same, bit for bit."""
-    return WallPlanner(stones, wall, policy, config, seed, progress, pool).plan()
+    each placement's candidates in parallel; the plan is the same, bit for bit. ``checks``:
+    the commit's checks instead of those of ``config`` (:func:`~drystack.commit.wall_checks`)."""
+    return WallPlanner(stones, wall, policy, config, seed, progress, pool, checks).plan()

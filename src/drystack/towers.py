@@ -24,6 +24,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from drystack import __version__
+from drystack.commit import Check, CommitContext, PlanVerifies, Stand, commit_drop, tower_checks
 from drystack.errors import DrystackError
 from drystack.feasible import (
     FeasibleConfig,
@@ -240,25 +241,13 @@ def commit(
     stand ``commit_seconds`` and keep it if no stone moved more than ``commit_tolerance_m``
     (with ``fresh_stand_s`` > 0, also not while it stands that long in a world rebuilt from the
     stones' state, :meth:`~drystack.physics.World.stands_rebuilt`); else restore the structure
-    and report False (the wall planner's commit check)."""
-    before = world.save_state()
-    try:
-        out = place(world, stone, chosen, config.feasible)
-        if out.pose != chosen.pose:  # the replay is exact; if not, the engine changed under us
-            raise RuntimeError("replaying a feasible pose did not reproduce it")
-        body = world.body(stone)
-        poses = {b: world.pose(b) for b in [*placed, body]}
-        world.step(int(round(config.commit_seconds / config.physics.timestep_s)))
-        if world.held_still(poses, config.commit_tolerance_m) and (
-            config.fresh_stand_s <= 0
-            or world.stands_rebuilt(list(poses), config.fresh_stand_s, config.commit_tolerance_m)
-        ):
-            return True
-        world.restore_state(before)
-        world.set_static(body, True)
-        return False
-    finally:
-        world.remove_state(before)
+    and report False (the checks of :func:`~drystack.commit.tower_checks` less the plan's
+    verify)."""
+    checks = [c for c in tower_checks(config) if not isinstance(c, PlanVerifies)]
+    failure = commit_drop(
+        world, stone, chosen, config.feasible, placed, checks, physics=config.physics
+    )
+    return failure is None
 
 
 class TowerPlanner:
@@ -273,6 +262,7 @@ class TowerPlanner:
         seed: int = 0,
         progress: Progress | None = None,
         pool: CandidatePool | None = None,
+        checks: list[Check] | None = None,
     ):
         if not stones:
             raise DrystackError("a tower needs at least one stone")
@@ -286,6 +276,7 @@ class TowerPlanner:
         self.seed = int(seed)
         self.progress = progress
         self.pool = pool
+        self.checks = tower_checks(config) if checks is None else list(checks)
         self.rng = np.random.default_rng(self.seed)
         self._mass = {s.id: s.mass_kg for s in self.stones}
         self.steps: list[Step] = []  # the plan so far (plan() starts them afresh)
@@ -473,9 +464,9 @@ class TowerPlanner:
         config = self.config
         place(copy, stone, cand.pose, config.feasible)
         body = copy.body(stone)
-        poses = {b: copy.pose(b) for b in [*(p.body for p in self.placed), body]}
-        copy.step(int(round(config.commit_seconds / config.physics.timestep_s)))
-        if not copy.held_still(poses, config.commit_tolerance_m):
+        bodies = [*(p.body for p in self.placed), body]
+        stand = Stand(config.commit_seconds, config.commit_tolerance_m)
+        if stand.failure(CommitContext(copy, body, bodies, config.physics)) is not None:
             return -1
         # the verify rebuilds the plan in a world of its own: checked second, as it costs more
         if getattr(self.policy, "verified", False) and not self._verifies(stone, cand, level):
@@ -498,16 +489,17 @@ class TowerPlanner:
         step = Step(stone=stone.id, pose=cand.pose.pose, course=level, role="tower")
         return self._plan_verifies(step)
 
+    def _plan_with(self, step: Step) -> Plan:
+        """The plan so far with ``step`` added, to rebuild."""
+        return Plan(self.tower.to_json(), {s.id: s for s in self.stones}, [*self.steps, step], 0)
+
     def _plan_verifies(self, step: Step) -> bool:
         """Whether the plan so far with ``step`` added stands ``verify_commit_s``, within
-        ``verify_tolerance_m``, rebuilt from its poses alone (:func:`~drystack.verify.verify`)."""
-        from drystack.verify import verify
-
+        ``verify_tolerance_m``, rebuilt from its poses alone
+        (:class:`~drystack.commit.PlanVerifies`)."""
         config = self.config
-        plan = Plan(self.tower.to_json(), {s.id: s for s in self.stones}, [*self.steps, step], 0)
-        return verify(
-            plan, config.verify_commit_s, config.verify_tolerance_m, config.physics
-        ).passed
+        check = PlanVerifies(config.verify_commit_s, config.verify_tolerance_m)
+        return check.holds(self._plan_with(step), config.physics)
 
     # -- Algorithm 3 --------------------------------------------------------------------------
 
@@ -569,25 +561,23 @@ class TowerPlanner:
         return "unverified" if failures else "no_feasible_pose"
 
     def _commit(self, stone: Stone, chosen: Candidate, step: Step) -> str | None:
-        """The commit check (:func:`commit`), and with ``verify_commit_s`` > 0 also: the plan
-        with ``step`` added stands that long when rebuilt from its poses alone, as
-        :func:`~drystack.verify.verify` rebuilds it; else the structure is put back. None when
-        the stone is kept, else why not: ``unstable`` (the commit check) or ``unverified``."""
-        world, config = self.world, self.config
-        bodies = [p.body for p in self.placed]
-        if config.verify_commit_s <= 0:
-            return None if commit(world, stone, chosen.pose, bodies, config) else "unstable"
-        before = world.save_state()
-        try:
-            if not commit(world, stone, chosen.pose, bodies, config):
-                return "unstable"
-            if self._plan_verifies(step):
-                return None
-            world.restore_state(before)
-            world.set_static(world.body(stone), True)
-            return "unverified"
-        finally:
-            world.remove_state(before)
+        """Replay the chosen drop and keep the stone if it passes the planner's commit checks
+        (:func:`~drystack.commit.tower_checks` of its settings, or the ``checks`` it was given:
+        the tower stands, and with ``verify_commit_s`` > 0 the plan with ``step`` added stands
+        that long when rebuilt from its poses alone, as :func:`~drystack.verify.verify`
+        rebuilds it); else the structure is put back. None when the stone is kept, else why
+        not: ``unstable`` (the stand) or ``unverified``."""
+        config = self.config
+        return commit_drop(
+            self.world,
+            stone,
+            chosen.pose,
+            config.feasible,
+            [p.body for p in self.placed],
+            self.checks,
+            physics=config.physics,
+            plan=lambda: self._plan_with(step),
+        )
 
     def _commit_choice(
         self, level, top, context, trial, stone, run, candidates, decision, trace
@@ -664,10 +654,11 @@ def plan_tower(
     seed: int = 0,
     progress: Progress | None = None,
     pool: CandidatePool | None = None,
+    checks: list[Check] | None = None,
 ) -> Plan:
     """Plan a tower; see :class:`TowerPlanner` (and :func:`drystack.planner.plan_wall` for
-    ``pool``)."""
-    return TowerPlanner(stones, tower, policy, config, seed, progress, pool).plan()
+    ``pool`` and ``checks``)."""
+    return TowerPlanner(stones, tower, policy, config, seed, progress, pool, checks).plan()
 
 
 def verified_height(

@@ -9,11 +9,12 @@ from dataclasses import dataclass, fields
 import numpy as np
 from scipy.spatial.transform import Rotation
 
+from drystack.commit import Check, CommitContext, first_failure, replan_checks
 from drystack.execute.config import ExecutionConfig, ReplanConfig
 from drystack.execute.simulate import judge, lift_clear, settle
 from drystack.feasible import FeasibleConfig, FeasiblePose, evaluate_starts, place, release_pose
 from drystack.features import pose_features
-from drystack.geometry import Pose, translation_distance
+from drystack.geometry import Pose
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, TowerFilter, WallFilter
@@ -90,10 +91,17 @@ class _Built:
 class _Replanner:
     """Re-plans one placement against the observed structure (see the module's docstring)."""
 
-    def __init__(self, plan: Plan, config: ReplanConfig, physics: PhysicsConfig):
+    def __init__(
+        self,
+        plan: Plan,
+        config: ReplanConfig,
+        physics: PhysicsConfig,
+        checks: list[Check] | None = None,
+    ):
         self.plan = plan
         self.config = config
         self.physics = physics
+        self.checks = replan_checks(config) if checks is None else list(checks)
         self.feasible = _feasible_config(plan)
         self.support = _support_config(plan)
         self.target = target_of(plan)
@@ -270,17 +278,15 @@ class _Replanner:
         return out, context, WallFilter()
 
     def _stands(self, world, state, body, bodies, fp: FeasiblePose) -> bool:
-        """Replay the chosen drop, let the structure stand ``commit_s``; True when no stone
-        moved more than ``commit_tolerance_m``. Leaves the world in ``state``."""
+        """Replay the chosen drop and run the re-planned placement's commit checks
+        (:func:`~drystack.commit.replan_checks`: the structure stands ``commit_s``, no stone
+        moving more than ``commit_tolerance_m``); whether it passes them. Leaves the world in
+        ``state``."""
         try:
             world.restore_state(state)
             place(world, world.stone_of(body), fp, self.feasible)  # an exact replay
-            start = {b: world.pose(b) for b in [*bodies, body]}
-            world.step(int(round(self.config.commit_s / self.physics.timestep_s)))
-            return all(
-                translation_distance(p, world.pose(b)) <= self.config.commit_tolerance_m
-                for b, p in start.items()
-            )
+            context = CommitContext(world, body, [*bodies, body], self.physics)
+            return first_failure(self.checks, context) is None
         finally:
             world.set_static(body, True)
             world.restore_state(state)

@@ -34,6 +34,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 
 from drystack import __version__
+from drystack.commit import Check, CommitContext, first_failure, mason_checks
 from drystack.errors import DrystackError
 from drystack.feasible import (
     FeasibleConfig,
@@ -47,7 +48,7 @@ from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.stones import Stone
 from drystack.targets import PlacedStone, Wall
-from drystack.verify import shake, verify
+from drystack.verify import verify
 from drystack.walls.layout import Bed, Lay, Layout, LayoutConfig, joint_miss, layout, lays
 from drystack.walls.quality import COMPLETE_STONES, openings
 
@@ -154,6 +155,7 @@ class MasonPlanner:
         seed: int = 0,
         progress: Progress | None = None,
         pool: CandidatePool | None = None,
+        checks: list[Check] | None = None,
     ):
         if len(stones) < 2 * wall.courses:
             raise DrystackError(
@@ -170,6 +172,7 @@ class MasonPlanner:
         self.rng = np.random.default_rng(seed)
         self.progress = progress
         self.pool = pool
+        self.checks = mason_checks(config) if checks is None else list(checks)
         self.max_width_m = wall.thickness_m + 2 * wall.overhang_m
         self.layout_config = replace(config.layout, max_width_m=self.max_width_m)
 
@@ -595,41 +598,40 @@ class MasonPlanner:
     # -- the commit ------------------------------------------------------------------------
 
     def _commit(self, cand: _Candidate, course: int, role: str, record: Placement) -> str | None:
-        """Put the candidate's stone into the wall if the wall then stands; the check that
-        failed otherwise (``stand``, ``tilt``, ``shake``: the plan so far, rebuilt from its
-        poses alone, shaken across as finished walls are, no stone moving ``shake_tolerance_m``)."""
+        """Put the candidate's stone into the wall if the wall then passes the commit checks
+        (:func:`~drystack.commit.mason_checks`: with the stones within ``reach_m`` dynamic it
+        stands and holds tilted toward either face; the plan so far, rebuilt from its poses
+        alone, survives the shake finished walls are judged by); the check that failed
+        otherwise (``stand``, ``tilt``, ``shake``)."""
         world, cfg = self.world, self.config
         stone = cand.lay.stone
         body = world.body(stone)
         world.set_static(body, True)
         world.set_pose(body, cand.pose.pose)
-        failure = self._stands(body)
-        if failure is None:
-            step = Step(
-                stone=stone.id,
-                pose=cand.pose.pose,
-                course=course,
-                role=role,
-                filter_sizes={"released": record.released, "stayed": record.stayed},
-                features={
-                    "score": cand.score,
-                    "header": cand.lay.header,
-                    "x_range_m": list(cand.x_range),
-                    "line_m": self.line,
-                },
-                trial=1,
-                candidates=record.released,
-            )
-            shaken = shake(
-                self._plan_with(step),
-                cfg.shake_m,
-                cfg.shake_hz,
-                cfg.shake_s,
-                tolerance_m=cfg.shake_tolerance_m,
-                physics=cfg.physics,
-            )
-            if shaken.failed:
-                failure = "shake"
+        step = Step(
+            stone=stone.id,
+            pose=cand.pose.pose,
+            course=course,
+            role=role,
+            filter_sizes={"released": record.released, "stayed": record.stayed},
+            features={
+                "score": cand.score,
+                "header": cand.lay.header,
+                "x_range_m": list(cand.x_range),
+                "line_m": self.line,
+            },
+            trial=1,
+            candidates=record.released,
+        )
+        context = CommitContext(
+            world,
+            body,
+            [*self.placed, body],
+            cfg.physics,
+            plan=lambda: self._plan_with(step),
+            placed=self.placed,
+        )
+        failure = first_failure(self.checks, context)
         if failure is not None:
             world.park(body)
             return failure
@@ -647,38 +649,6 @@ class MasonPlanner:
             steps=[*self.steps, step],
             seed=self.seed,
         )
-
-    def _stands(self, body: int) -> str | None:
-        """Whether the wall, with ``body`` just put in, stands: the stones within ``reach_m``
-        of it along the wall dynamic, for ``stand_s`` and then tilted ``tilt_deg`` toward
-        either face; None if it does, else the test it fails. Run in a copy of the world."""
-        cfg, world = self.config, self.world
-        x = world.pose(body).p[0]
-        near = [b for b, p in self.placed.items() if abs(p.com[0] - x) <= cfg.reach_m] + [body]
-        stones = {s.id: s for s in self.stones}
-        with World.from_snapshot(world.snapshot(), stones, cfg.physics) as copy:
-            copy.set_dynamic_only(frozenset(near))
-            start = {b: copy.pose(b) for b in near}
-            dt = cfg.physics.timestep_s
-            copy.step(int(round(cfg.stand_s / dt)))
-            if not copy.held_still(start, cfg.stand_tolerance_m):
-                return "stand"
-            if cfg.tilt_deg <= 0:
-                return None
-            standing = copy.save_state()
-            g = cfg.physics.gravity_m_s2
-            a = np.radians(cfg.tilt_deg)
-            for direction in (1.0, -1.0):
-                copy.restore_state(standing)
-                begin = {b: copy.pose(b) for b in near}
-                copy.pb.setGravity(
-                    0.0, direction * g * np.sin(a), -g * np.cos(a), physicsClientId=copy.client
-                )
-                copy.step(int(round(cfg.tilt_s / dt)))
-                copy.pb.setGravity(0.0, 0.0, -g, physicsClientId=copy.client)
-                if not copy.held_still(begin, cfg.tilt_tolerance_m):
-                    return "tilt"
-            return None
 
 
 def graded(stones: list[Stone], courses: int) -> dict[str, int]:
@@ -708,6 +678,8 @@ def plan_mason_wall(
     seed: int = 0,
     progress: Progress | None = None,
     pool: CandidatePool | None = None,
+    checks: list[Check] | None = None,
 ) -> Plan:
-    """Plan a wall as a mason lays one (:class:`MasonPlanner`)."""
-    return MasonPlanner(stones, wall, config, seed, progress, pool).plan()
+    """Plan a wall as a mason lays one (:class:`MasonPlanner`; ``checks``: the commit's
+    checks instead of those of ``config``, :func:`~drystack.commit.mason_checks`)."""
+    return MasonPlanner(stones, wall, config, seed, progress, pool, checks).plan()
