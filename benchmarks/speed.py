@@ -55,7 +55,7 @@ from common import (
 
 from drystack.argtypes import non_negative_int, positive_int
 from drystack.bench.towers import stone_set_hash
-from drystack.cli import candidate_pool
+from drystack.commands import candidate_pool
 from drystack.feasible import FeasibleConfig, Region, feasible_poses
 from drystack.fileio import atomic_write_json
 from drystack.geometry import rotation_angle, translation_distance

@@ -40,7 +40,19 @@ def seeds_of(spec: str) -> list[int]:
     return [int(s) for s in spec.split(",")]
 
 
-PLANNER_SOURCES = ("walls/*.py", "planner.py", "feasible.py", "physics.py", "policies.py")
+PLANNER_SOURCES = (
+    "walls/*.py",
+    "planner.py",
+    "planner_config.py",
+    "wall_courses.py",
+    "motion.py",
+    "feasible.py",
+    "feasible_config.py",
+    "orientations.py",
+    "physics.py",
+    "policies.py",
+    "verify.py",
+)
 """The planners' code: a kept wall planned by other code is planned again."""
 
 

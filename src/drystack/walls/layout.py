@@ -265,15 +265,18 @@ def layout(
     header = np.array([it.header for it in items], dtype=float)
     extra = np.array([(bias or {}).get(i, 0.0) for i in ids])
     peaked = np.clip(1.0 - np.array([it.top_flat for it in items]) / FLAT_TOP, 0.0, 1.0)
+    stone_of = {sid: i for i, sid in enumerate(dict.fromkeys(ids))}
+    stone_index = np.array([stone_of[i] for i in ids])
     # a beam of partial layouts: (position reached, cost, slots, stones used)
-    beam: list[tuple[float, float, tuple[Slot, ...], frozenset[str]]] = [
+    beam: list[tuple[float, float, tuple[Slot, ...], frozenset[int]]] = [
         (start_m, 0.0, (), frozenset())
     ]
     best = empty
     mean_len = float(np.median(lengths))
     for _ in range(cfg.max_stones):
-        grown: list[tuple[float, float, float, tuple[Slot, ...], frozenset[str]]] = []
-        for pos, cost, slots, taken in beam:
+        # every way to grow every partial layout, in the beam's order then the items'
+        ranks, his, costs, fits_of, froms, picks = [], [], [], [], [], []
+        for b, (pos, cost, slots, taken) in enumerate(beam):
             gap = cfg.joint_m if (slots or joint_at_start) else 0.0
             lo = pos + gap
             hi = lo + lengths
@@ -295,31 +298,49 @@ def layout(
                 + extra
             )
             ok = fits & (misfit <= cfg.max_misfit_m)
-            for k in np.flatnonzero(ok):
-                if ids[k] in taken:
-                    continue
-                slot = Slot(items[k], float(lo), float(hi[k]), float(misfit[k]))
-                c = cost + float(step[k])
-                if closes[k]:
-                    done = Layout(
-                        slots + (slot,), start_m, end_m, max(0.0, end_m - float(hi[k])), c
-                    )
-                    if done.cost < best.cost:
-                        best = done
-                else:
-                    left = end_m - float(hi[k])
-                    # an estimate of what the rest costs: a stone's cost per median length
-                    rank = c + cfg.stone_cost_m * left / mean_len
-                    grown.append((rank, float(hi[k]), c, slots + (slot,), taken | {ids[k]}))
-        if not grown:
+            if taken:
+                ok &= ~np.isin(stone_index, list(taken))
+            c = cost + step
+            done = ok & closes
+            if done.any():
+                k = int(np.flatnonzero(done)[np.argmin(c[done])])
+                if c[k] < best.cost:
+                    slot = Slot(items[k], float(lo), float(hi[k]), float(misfit[k]))
+                    opening = max(0.0, end_m - float(hi[k]))
+                    best = Layout(slots + (slot,), start_m, end_m, opening, float(c[k]))
+            grow = np.flatnonzero(ok & ~closes)
+            if len(grow):
+                # an estimate of what the rest costs: a stone's cost per median length
+                ranks.append(c[grow] + cfg.stone_cost_m * (end_m - hi[grow]) / mean_len)
+                his.append(hi[grow])
+                costs.append(c[grow])
+                fits_of.append(misfit[grow])
+                froms.append(np.full(len(grow), b))
+                picks.append(grow)
+        if not ranks:
             break
+        rank, reach, cost_of = np.concatenate(ranks), np.concatenate(his), np.concatenate(costs)
+        origin, pick, misfits = (
+            np.concatenate(froms),
+            np.concatenate(picks),
+            np.concatenate(fits_of),
+        )
         # the best partial layout reaching each millimetre bin, then the best of those: a beam
         # of one kind of stone alone (all headers, say) would never reach some lengths
-        grown.sort(key=lambda g: g[0])
-        reached: dict[int, tuple] = {}
-        for g in grown:
-            reached.setdefault(int(round(g[1] / BEAM_BIN_M)), g)
-        beam = [(p, c, s, t) for _, p, c, s, t in list(reached.values())[: cfg.beam]]
+        order = np.argsort(rank, kind="stable")
+        bins = np.round(reach[order] / BEAM_BIN_M).astype(np.int64)
+        _, first = np.unique(bins, return_index=True)
+        keep = order[np.sort(first)][: cfg.beam]
+        grown = []
+        for j in keep:
+            pos, _, slots, taken = beam[origin[j]]
+            gap = cfg.joint_m if (slots or joint_at_start) else 0.0
+            k = int(pick[j])
+            slot = Slot(items[k], float(pos + gap), float(reach[j]), float(misfits[j]))
+            grown.append(
+                (float(reach[j]), float(cost_of[j]), slots + (slot,), taken | {int(stone_index[k])})
+            )
+        beam = grown
         # a partial layout closed with an opening where it stops
         for pos, cost, slots, _ in beam:
             c = cost + cfg.opening_cost * (end_m - pos)
