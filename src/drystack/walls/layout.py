@@ -190,8 +190,6 @@ class LayoutConfig:
     joint_m: float = 0.002
     bond_m: float = 0.03
     max_width_m: float = 0.1
-    thickness_m: float = 0.07
-    narrow_cost_m: float = 0.02
     close_under_m: float = 0.006
     close_over_m: float = 0.004
     joint_cost_m: float = 0.02
@@ -266,7 +264,6 @@ def layout(
     ids = [it.stone.id for it in items]
     header = np.array([it.header for it in items], dtype=float)
     extra = np.array([(bias or {}).get(i, 0.0) for i in ids])
-    narrow = np.clip(1.0 - np.array([it.width_m for it in items]) / cfg.thickness_m, 0.0, 1.0)
     peaked = np.clip(1.0 - np.array([it.top_flat for it in items]) / FLAT_TOP, 0.0, 1.0)
     stone_of = {sid: i for i, sid in enumerate(dict.fromkeys(ids))}
     stone_index = np.array([stone_of[i] for i in ids])
@@ -298,7 +295,6 @@ def layout(
                 + cfg.stone_cost_m
                 + cfg.header_cost_m * header
                 + cfg.peak_cost_m * peaked
-                + cfg.narrow_cost_m * narrow
                 + extra
             )
             ok = fits & (misfit <= cfg.max_misfit_m)

@@ -172,9 +172,7 @@ class MasonPlanner:
         self.pool = pool
         self.max_width_m = wall.thickness_m + 2 * wall.overhang_m
         self.closing = False
-        self.layout_config = replace(
-            config.layout, max_width_m=self.max_width_m, thickness_m=wall.thickness_m
-        )
+        self.layout_config = replace(config.layout, max_width_m=self.max_width_m)
 
     # -- the wall ------------------------------------------------------------------------
 
@@ -373,7 +371,7 @@ class MasonPlanner:
         left = self._place(course, "corner", wall.x0_m, wall.x1_m, "left")
         if left is None:
             self.notes[course].append(f"course {course + 1}: no corner stone stays at the left end")
-            left = (wall.x0_m - cfg.joint_m, wall.x0_m - cfg.joint_m)
+            return
         self._report(f"course {course + 1}: right corner")
         right = self._place(course, "corner", left[1], wall.x1_m, "right")
         if right is None:
@@ -388,7 +386,6 @@ class MasonPlanner:
             if placed is None:
                 break
             start = placed[1]
-        self._close(course)
         stones = [p for p in self.placed.values() if p.course == course]
         widest = max(openings(wall, stones))
         if widest > self.config.max_opening_m:
