@@ -188,7 +188,7 @@ class LayoutConfig:
     (:attr:`Lay.top_flat`; in proportion)."""
 
     joint_m: float = 0.002
-    bond_m: float = 0.03
+    bond_m: float = 0.02
     max_width_m: float = 0.1
     close_under_m: float = 0.006
     close_over_m: float = 0.004

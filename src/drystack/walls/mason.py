@@ -171,7 +171,6 @@ class MasonPlanner:
         self.progress = progress
         self.pool = pool
         self.max_width_m = wall.thickness_m + 2 * wall.overhang_m
-        self.closing = False
         self.layout_config = replace(config.layout, max_width_m=self.max_width_m)
 
     # -- the wall ------------------------------------------------------------------------
@@ -393,40 +392,10 @@ class MasonPlanner:
                 f"course {course + 1}: an opening of {widest * 1000:.0f} mm that no stone left fills"
             )
 
-    def _close(self, course: int) -> None:
-        """Fill each opening wider than ``max_opening_m`` left between the course's stones (or
-        at the wall's ends) with a stone from any of its lays (:meth:`_items`, ``closing``),
-        the widest opening first, while a stone goes in."""
-        wall = self.wall
-        self.closing = True
-        try:
-            while True:
-                spans = sorted(p.x_range for p in self.placed.values() if p.course == course)
-                if len(spans) >= self.config.max_course_stones:
-                    return
-                gaps, reach = [], wall.x0_m
-                for lo, hi in [*spans, (wall.x1_m, wall.x1_m)]:
-                    if lo - reach > self.config.max_opening_m:
-                        gaps.append((reach, lo))
-                    reach = max(reach, hi)
-                placed = None
-                for lo, hi in sorted(gaps, key=lambda g: g[0] - g[1]):
-                    self._report(f"course {course + 1}: closing an opening")
-                    placed = self._place(course, "middle", lo, hi, "gap")
-                    if placed is not None:
-                        break
-                if placed is None:
-                    return
-        finally:
-            self.closing = False
-
     def _items(self) -> list[Lay]:
         """The lays of the stones left that this course may use: below the top course only
         those whose top is a bed for the next (:attr:`~drystack.walls.layout.Lay.top_flat` of
-        at least ``min_top_flat``), so that peaked stones are kept for the top; while
-        ``closing`` an opening, every stone on any of its stable faces."""
-        if self.closing:
-            return [lay for s in self.remaining for lay in lays(s, rests=6, flat_factor=3.0)]
+        at least ``min_top_flat``), so that peaked stones are kept for the top."""
         out = [lay for s in self.remaining for lay in lays(s)]
         if self.course_now < self.wall.courses - 1:
             out = [lay for lay in out if lay.top_flat >= self.config.min_top_flat]
@@ -577,7 +546,6 @@ class MasonPlanner:
         record.stayed += len(run.poses)
         hull = np.vstack(stone.parts)
         up = np.array(lay.top_normal)
-        memo: dict[int, float] = {}
         out = []
         for fp in run.poses:
             pts = fp.pose.apply(hull)
@@ -590,7 +558,7 @@ class MasonPlanner:
                 + self.config.slope_weight_m * _bearing_slope(fp)
             )
             if side == "left" or side == "gap":
-                rest = self._rest_cost(hi, end, side, stone.id, memo)
+                rest = self._rest_cost(hi, end, side)
                 score += rest
             else:
                 score += float(
@@ -601,18 +569,12 @@ class MasonPlanner:
             out.append(_Candidate(lay, fp, score, (lo, hi)))
         return out
 
-    def _rest_cost(
-        self, reach: float, end: float, side: str, stone: str, memo: dict[int, float]
-    ) -> float:
-        """What laying the rest of the course from ``reach`` to ``end`` with the stones left
-        but ``stone`` costs (its layout's), the joint at ``reach`` against the joints below
-        included; ``memo`` keeps it by the millimetre reached (for one stone's poses)."""
+    def _rest_cost(self, reach: float, end: float, side: str) -> float:
+        """What laying the rest of the course from ``reach`` to ``end`` costs (its layout's),
+        the joint at ``reach`` against the joints below included."""
         cfg = replace(self._budget(), max_stones=max(1, self._budget().max_stones - 1))
         if end - reach <= cfg.close_under_m + cfg.joint_m:
             return 0.0
-        key = int(round(reach / 0.001))
-        if key in memo:
-            return memo[key]
         joint = float(joint_miss(np.array([reach]), self.joints_below, cfg.bond_m)[0])
         close = cfg if side == "left" else replace(cfg, close_over_m=0.0)
         stop = end if side == "left" else end - cfg.joint_m
@@ -625,12 +587,10 @@ class MasonPlanner:
             self.joints_below,
             replace(close, beam=16),
             joint_at_start=True,
-            used=frozenset({stone}),
             bias=self._bias(),
         )
         cost = rest.cost if np.isfinite(rest.cost) else cfg.opening_cost * (end - reach)
-        memo[key] = cost + cfg.joint_cost_m * joint / cfg.bond_m
-        return memo[key]
+        return cost + cfg.joint_cost_m * joint / cfg.bond_m
 
     # -- the commit ------------------------------------------------------------------------
 
