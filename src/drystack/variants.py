@@ -31,12 +31,6 @@ def _mason():
     return MasonConfig()
 
 
-def _mason_quick():
-    from drystack.walls.mason import SETTLE, MasonConfig
-
-    return MasonConfig(settle=replace(SETTLE, early_exit_factor=1.0, hold_steps=30))
-
-
 def _greedy():
     from drystack.planner import PlannerConfig
 
@@ -63,12 +57,6 @@ WALL_VARIANTS: dict[str, WallVariant] = {
             "courses laid out before they are built, stones chosen among several (the default)",
             "mason",
             _mason,
-        ),
-        WallVariant(
-            "mason-quick",
-            "trial: the settle test exits at 1x its acceptance and holds 30 steps",
-            "mason",
-            _mason_quick,
         ),
         WallVariant(
             "greedy",
