@@ -16,65 +16,73 @@ DYNAMICS = ("full", "local", "frozen")
 
 @dataclass(frozen=True)
 class FeasibleConfig:
-    """Parameters of Algorithm 1, units in the names.
+    """Parameters of Algorithm 1, units in the names (step counts in engine steps, see
+    :attr:`STEP_FIELDS`). ``hold_steps = 0``, ``max_structure_shift_m =
+    max_structure_rotation_deg = inf`` and ``early_exit_factor = inf`` give the paper's test
+    exactly.
 
-    ``sampler`` chooses the orientations: ``uniform`` on SO(3) (the paper) or ``flat`` (the
-    stone's thinnest extent vertical, a random yaw and a tilt of ``flat_tilt_deg`` s.d.).
-    ``hold_steps = 0``, ``max_structure_shift_m = max_structure_rotation_deg = inf`` and
-    ``early_exit_factor = inf`` give the paper's test exactly.
-
-    ``dynamics = "local"`` simulates, while a candidate settles, only the placed stones it can
-    affect: those whose bounding box meets the stone's bounding box at release grown by
-    ``local_reach_m`` sideways and downward (as far as an accepted stone can travel) and, with
-    ``local_supports``, the stones those touch. The rest of the structure is static, so the cost
-    of a candidate depends on its neighbourhood, not on the size of the structure. ``full``
-    simulates every placed stone (the paper). ``frozen`` (beyond the paper) simulates none: the
-    candidate settles on a static structure, and whether the structure then bears it is left
-    to the planner's commit checks, which stand the whole structure dynamic (nothing placed
-    moves, so ``max_structure_shift_m`` and ``max_structure_rotation_deg`` reject nothing).
-
-    ``release_heights``: how the release height reads the structure under the stone. ``rays``
-    casts the engine's rays (about 200 a candidate, some 50-110 us each on the generated
-    stones' hulls); ``hulls`` (beyond the paper) intersects vertical lines with the placed
-    stones' convex parts in numpy, once per run, each part grown by the engine's collision
-    margin (:data:`HULL_MARGIN_M`) as the rays see it over a level face: about a tenth of the
-    cost. The two differ at a stone's edges. The rays (the engine casts them as a sub-simplex
-    convex cast) meet a stone up to ~1.7 mm outside its grown hull beside steep faces, so a
-    line there can read a stone lower by its whole height; and faces grown flat meet above the
-    engine's rounded margin at sharp edges and points, so there the hulls read higher (0.35 mm
-    in a scene of shale stones, 6 mm over the point of a steep pyramid). A release height is
-    the highest of some 200 lines under the stone: over a planned wall (150 random releases of
-    three stones) they were 0.06 mm lower than the rays' at the median, 1.5 mm lower at worst
-    and at most 0.05 mm higher. Only Algorithm 1's release heights read it; the tower planner's
-    local search and execution's corrected releases read the rays.
+    ``dynamics``: ``full`` simulates every placed stone while a candidate settles (the paper);
+    ``local`` only those whose bounding box meets the stone's at release grown by
+    ``local_reach_m`` sideways and downward (and, with ``local_supports``, the stones those
+    touch); ``frozen`` (beyond the paper) none, leaving to the planner's commit checks whether
+    the structure bears the stone. ``release_heights``: ``rays`` casts the engine's rays,
+    ``hulls`` (beyond the paper) intersects vertical lines with the placed stones' convex parts
+    grown by :data:`HULL_MARGIN_M`, about a tenth of the cost; how the two differ was measured
+    in ``docs/speed.md``, "Settings and what they were measured to do (FeasibleConfig)".
     """
 
     grid_step_m: float = 0.01
+    """Pitch of the grid of release positions over a placement's region, m."""
     orientations_per_position: int = 8
+    """Orientations released at each grid position."""
     sampler: str = "uniform"
+    """Orientation sampler: ``uniform`` on SO(3) (the paper) or ``flat`` (thinnest extent up)."""
     flat_tilt_deg: float = 10.0
+    """Scale of the ``flat`` sampler's random tilt from lying flat, deg (half-normal)."""
     flat_yaw_deg: float = 0.0
+    """Centre of the ``flat`` sampler's yaw, deg (0: longest extent along the wall)."""
     flat_yaw_spread_deg: float = 180.0
+    """Half-width of the ``flat`` sampler's yaw range about ``flat_yaw_deg``, deg."""
     clearance_m: float = 0.003
+    """Height above the structure under the stone at which it is released, m."""
     min_contacts: int = 3
+    """Contact points at which a falling stone is stopped (Algorithm 1, lines 6-8)."""
     max_drop_steps: int = 240
+    """Steps a released stone may fall before it has ``min_contacts``, else rejected."""
     settle_speed_m_s: float = 0.005
+    """Linear speed below which a stone counts as at rest, m/s."""
     settle_angular_rad_s: float = 0.05
+    """Angular speed below which a stone counts as at rest, rad/s."""
     settle_run_steps: int = 10
+    """Consecutive steps at rest after which a stone has settled, steps."""
     max_settle_steps: int = 480
+    """Engine steps a stone may take to settle before it is rejected, steps."""
     hold_steps: int = 120
+    """Steps the settled stone is then held to check that it stays, steps (0: the paper)."""
     hold_drift_m: float = 0.002
+    """Most the stone's CoM may move while held, m."""
     hold_rotation_deg: float = 2.0
+    """Most the stone may turn while held, deg."""
     accept_distance_m: float = 0.03
+    """Farthest the stone may come to rest from its release pose, m (line 15)."""
     accept_angle_deg: float = 45.0
+    """Most the stone may turn from its release pose to its rest, deg (line 15)."""
     contact_steps: int = 10
+    """Steps after the test over which contact points are pooled (Section 3.2.2)."""
     max_structure_shift_m: float = 0.005
+    """Most any placed stone may move while a candidate settles, m (inf: the paper)."""
     max_structure_rotation_deg: float = 3.0
+    """Most any placed stone may turn while a candidate settles, deg."""
     early_exit_factor: float = 2.0
+    """Stop a candidate once it moved this times the accept distance or angle (inf: never)."""
     dynamics: str = "full"
+    """Placed stones simulated while a candidate settles: ``full``, ``local`` or ``frozen``."""
     local_reach_m: float = 0.03
+    """With ``local``: how far beyond the stone's box placed stones are simulated, m."""
     local_supports: bool = True
+    """With ``local``: also simulate the stones that the simulated ones touch."""
     release_heights: str = "rays"
+    """How the release height reads the structure: engine ``rays`` or numpy ``hulls``."""
 
     RETIRED = {"reseed": False, "screen_factor": 1, "screen_gap_m": 0.004, "screen_grid_m": 0.002}
     """The settings retired in issue 43 (a release once more where a candidate came to rest,

@@ -35,29 +35,27 @@ def pybullet() -> ModuleType:
 
 @dataclass(frozen=True)
 class PhysicsConfig:
-    """Engine settings.
-
-    PyBullet multiplies two bodies' friction values, so each body gets the square root of its
-    coefficient: two stones of friction 0.7 then meet with 0.7, and in general with the
-    geometric mean of their coefficients. ``ground_friction`` is the ground's coefficient in
-    the same sense.
-
-    With ``friction_anchor`` (beyond the paper; off by default) every stone's contacts keep
-    their anchor points and the solver corrects the drift of a contact held by static friction
-    (Bullet's friction anchors): stacked stones that stick stop creeping. Standing 8 s with
-    nothing added, a five-course wall of 49 blocks rebuilt from its plan crept 4.7 mm without
-    anchors and 1.0 mm with them (``benchmarks/creep.py``, ``results/creep.md``); a stone whose
-    friction is too low for its slope still slides.
-    """
+    """Engine settings. PyBullet multiplies two bodies' friction values, so each body gets the
+    square root of its coefficient: two stones of friction 0.7 then meet with 0.7. What
+    ``friction_anchor`` was measured to do: ``docs/speed.md``, "Settings and what they were
+    measured to do (PhysicsConfig)"."""
 
     timestep_s: float = 1.0 / 240.0
+    """Engine timestep, s (1/240: 240 Hz)."""
     gravity_m_s2: float = 9.81
+    """Gravity's acceleration, m/s^2."""
     solver_iterations: int = 50
+    """Iterations of the engine's contact solver per step."""
     ground_friction: float = 0.7
+    """Friction coefficient of the ground against a stone (stones' own: the stones')."""
     restitution: float = 0.0
+    """Restitution of every body (0: no bounce)."""
     rolling_friction: float = 0.0
+    """Rolling friction coefficient of every body."""
     spinning_friction: float = 0.0
+    """Spinning friction coefficient of every body."""
     friction_anchor: bool = False
+    """Keep each contact's friction anchor, so stones held by static friction do not creep."""
 
     def to_json(self) -> dict:
         """The settings as a dict; ``friction_anchor`` only when on, so that the record of

@@ -16,173 +16,72 @@ HEADER_YAW_SPREAD_DEG = 15.0
 
 @dataclass(frozen=True)
 class PlannerConfig:
-    """Planner settings. ``max_trials`` is Algorithm 3's maximum number of stones tried per
-    placement; ``flat_tolerance_deg`` the top slope below which a top counts as flat (inward),
-    ``max_top_slope_deg`` the steepest top that still counts as inward sloping (Filter 1).
-
-    Beyond the paper, a chosen pose is committed only if the whole structure then stands for
-    ``commit_seconds`` with no stone moving more than ``commit_tolerance_m`` (stones that pass
-    the feasible test can still creep off over seconds) and survives a base tilt of
-    ``tilt_test_deg``; else up to ``max_commits`` poses of the filtered set are tried.
-
-    The options that did not pay (a load test, bed probes, beds and bed tilts asked of upper
-    courses, releases centred on the bed below, stones kept for the top course, a limit on how
-    far a middle's top dips, quoins, a rebuilt-plan stand check, going back a course) were
-    retired in issue 43; they, and their measurements, are in git tag ``lab-2026-12``
-    (``docs/walls-greedy.md``).
-
-    The structure must also stand ``fresh_stand_s`` in a fresh copy of the world
-    (``fresh``; 0: no such check): each placement's candidates run in a world rebuilt from the
-    stones' state (:meth:`~drystack.physics.World.refresh`), which drops the engine's contact
-    warm start, and a stone balanced only with it topples there in every candidate of the next
-    placement (seed 3 of the default wall: a second-course corner that stood 4 s in the
-    planning world fell 10 cm within 2 s once rebuilt, and every candidate of the next
-    placement was rejected as disturbing it).
-
-    A commit also fails (``drift``) if any placed stone's CoM then lies more than
-    ``plan_drift_m`` from where the plan puts it (None: no such check): placed stones stay
-    dynamic and creep under the stones put on them, and a structure planned on crept stones
-    does not stand when rebuilt from the plan's poses (without the check, the two geometric
-    walls of seeds 1-4 that failed verify had crept 4.1 and 8.6 mm while planned, those that
-    passed at most 1.8 mm; with it all four verify).
-
-    Failed commit checks are recorded per trial under ``failed_checks`` (``stand``, ``tilt``,
-    ``fresh``, ``drift``, ``shake``).
-
-    With ``shake_commit_m`` > 0 (beyond the paper; the wall's counterpart of the tower method's
-    verified placements), the plan so far, rebuilt from its poses, must also survive the shake
-    test a finished wall is judged by (:func:`~drystack.verify.shake` across the wall,
-    ``shake_commit_m`` at ``shake_commit_hz`` for ``shake_commit_s``).
-
-    ``support`` measures the support polygon of Filters 2-3: geometrically by default
-    (``SupportConfig(method="geometric")``, the stone's surface within 1 mm of the structure),
-    or from the engine's contact points (``method="contacts"``, the paper). Over seeds 1-4 of
-    the default wall, with the drift check and unlevelled courses, the geometric patch built
-    4.5 / 3.2 / 3.0 / 0.5 stones per course and all 4 walls verify
-    (``results/wall-unlevelled.md``); contact points built 3.5 / 2.8 / 3.0 / 0.2, also all
-    verifying (``results/wall-contacts.md``). Without the drift check 2 of the 4 geometric
-    walls failed verify.
-
-    With ``level_courses`` (beyond the paper; a mason lays a course to a line), each course has
-    a line: the mean top of its corner stones placed so far (for its first corner, the bed under
-    it plus the median thickness of the remaining stones). A placement still draws its
-    ``max_trials`` stones at random (line 3 of Algorithm 3; unless ``stone_order`` is
-    ``broad-first``) but tries them in order of how
-    nearly their thickness (smallest extent) fills the bed under the placement's region (the
-    highest point of the courses below within ``bed_margin_m`` of it along the wall) up to that
-    line, a middle stone aiming ``fit_bin_m`` below it (Filter 4 wants middles lower than the
-    corners), in bins of ``fit_bin_m`` (random order within a bin); and the policy is told the
-    line (:attr:`~drystack.policies.PlacementContext.course_line_m`), so that the wall filter
-    takes the pose of X_F5 whose top is nearest it rather than one at random. Over seeds 1-5 of
-    the default wall with loose joints (``results/wall-loose.md``) levelled courses built 4.2 /
-    3.6 / 2.6 / 1.2 stones per course, 3 of 5 walls verifying, against 4.4 / 2.8 / 2.4 / 0.4 and
-    5 of 5 with random stones and poses (``level_courses=False``,
-    ``results/wall-unlevelled.md``), whose walls are columns of stones more than courses.
-    Ordering all the remaining stones by fit instead of the drawn ones (seeds 1 and 3, without
-    the fresh check) tried the same few stones first in every placement, stones that failed
-    Filters 3-4 every time, and built 4 / 2 / 1 / 0 and 2 / 3 / 3 / 1 stones per course.
-
-    With ``stone_order`` ``broad-first`` (beyond the paper; ``random``: Algorithm 3), the
-    ``max_trials`` stones a placement tries are the broadest remaining ones
-    (:attr:`~drystack.stones.Stone.footprint_m2`), still sorted by their fit to the course line
-    (broadest first among equal fits): the order of the tower method ``broad-filter``, whose
-    towers lost 0.67 stones on average with the stones in random order instead (the tower
-    ablation, ``results/ablation``); walls try it in the wall ablation's ``broad-first``
-    variant.
-
-    With ``reseat`` (beyond the paper; off by default), once a placement is committed every
-    placed stone is put back at its pose in the plan, at rest: the next placement's candidates
-    then run on the structure the plan describes (the one ``drystack verify`` rebuilds), and
-    the engine's creep (placed stones slide a little in every simulated second of the commit
-    checks) does not add up over the placements until the drift check refuses every commit. On
-    a 1 m, 6-course wall (seed 1, 80 stones, local dynamics, 480 candidates a placement) that
-    took it from 12 / 12 / 0 / 0 / 0 / 0 stones per course (17 of the 18 commits tried in the
-    third course failing the drift check) to 14 / 14 / 8 / 1 / 0 / 0, verify passing both.
-    On the default wall (seeds 1-6) every reseated wall verified and survived the shake, 4.5 /
-    4.0 / 2.7 / 0.8 stones per course, none complete, against 4.5 / 4.3 / 3.2 / 1.3 and 2 of 6
-    complete without (``results/wall-reseat.md``). The stones are put back without being
-    simulated there (a neighbour that crept under a stone may leave it a little off its bed):
-    the next candidates' disturbance check measures against that structure. The metrics record
-    the farthest a stone was put back (``max_reseated_m``).
-
-    ``tilt_test_deg`` at 1.5 instead of 3 did not feed the top course either, though at 3 deg the tilt
-    test rejects most of the poses chosen for it (seed 1: all 23): seeds 1, 4 and 5 built 5 / 3 / 1 /
-    0, 5 / 4 / 1 / 0 and 4 / 5 / 3 / 0 (``results/wall-tilttest1.5.md``), the failures of the top
-    course then tilt failures at 1.5 deg too (seed 4: 21) or no feasible pose at all.
-
-    A placement stops trying further stones once it has released ``max_candidates_per_placement``
-    candidates or spent ``max_seconds_per_placement`` (None: no budget). The candidate budget
-    keeps plans repeatable; a budget in seconds makes a plan depend on the machine's speed.
-    With ``max_empty_trials`` k (beyond the paper; None: off) it also stops once k stones in a
-    row found no feasible pose in the target at all (the placement's record says ``gave_up``):
-    in the fastest settings of ``benchmarks/speed.py`` 330 of the 472 trials of failed
-    placements over 10 default walls found none, and of the placements that succeeded 6 of 119
-    did so after three such trials in a row. With 3 those settings planned the 10 walls 1.3x
-    faster (46 s a wall against 62), with 10.8 stones a wall against 11.9 and 9 of 10 verifying
-    against 10: a corner given up leaves its course short; with 5, 1.2x faster (53 s), with 11.3
-    stones and all 10 verifying, 5.5x faster than the paper's settings (10.7 stones, 9 of 10;
-    ``results/speed-walls.md``). Off by default.
-
-    With ``header_courses`` (beyond the paper; empty: off) the courses named (0 the first) are
-    laid as headers: their stones are released with the longest extent within
-    :data:`HEADER_YAW_SPREAD_DEG` of across the wall (:meth:`feasible_for`; narrower if the
-    sampler's own spread is), the other courses as the sampler has them: a mason's footing of
-    stones laid into the wall. Measured with the fastest verifying settings of
-    ``benchmarks/speed.py`` (give up after 5 empty), the first course as headers: 4.8 / 4.2 /
-    2.6 / 1.3 stones per course over the ten default walls, 9 of 10 verifying, in 78 s a wall,
-    against 4.1 / 4.0 / 2.3 / 0.9, 10 of 10 and 53 s with any yaw (setting ``first course
-    headers``, ``results/speed-walls.md``). Laying every course as headers instead
-    (``drystack wall --yaw 90 --yaw-spread 15``) built 4.8 / 4.8 / 3.2 / 0.5 with 7 of 10
-    verifying, and the first and third courses 4.8 / 4.2 / 2.5 / 0.4 with 9 of 10 (a one-off run
-    of the same settings). Off by default: the demo wall (seed 3, the default settings) built
-    5 / 4 / 4 / 1 with it against 5 / 4 / 4 / 3 without.
-
-    With ``commit_baseline`` (beyond the paper; off by default) the commit's stand, tilt, fresh
-    and drift checks judge what the new stone changes: each placed stone may move as much more
-    than their limits as it moves when the structure without the new stone is put through the
-    stand and tilt tests (:meth:`WallPlanner._bare_motion`), the new stone as much as the most
-    of the stones it touches. A tall wall creeps by itself: on the 1 m, 6-course wall of blocks
-    (``benchmarks/speed.py --long-wall-kind block``) the sixth course's commits failed the 3 mm
-    limit, and five courses of such a wall (a probe at 250 solver iterations), rebuilt, moved
-    2.4 mm standing 2 s and 3.3 mm under the 3 deg tilt with no stone added; with it that wall got 10 / 11 / 10 / 11 / 11 / 2 stones per course against
-    10 / 11 / 10 / 11 / 7 / 1, and failed verify (13.7 mm): allowed, the creep added up. With
-    friction anchors as well (:attr:`~drystack.physics.PhysicsConfig.friction_anchor`), which
-    stop the creep, that wall got six full courses, 11 / 10 / 11 / 10 / 11 / 11, and verifies
-    with anchors (not at the default engine: a fifth-course block moves more than 10 mm;
-    docs/speed.md, "The 1 m, 6-course wall"). With a pool of workers the structure's motion is measured by a worker
-    while this process runs the commit's stand test, and (baseline or not) the fresh stand by
-    another while it runs the tilts."""
+    """The greedy wall planner's settings (Algorithms 1-3 and the commit checks beyond the
+    paper), units in the names. A chosen pose is committed only if the structure then passes
+    the commit checks (:func:`~drystack.commit.wall_checks`: stand, tilt, fresh, drift, shake;
+    a failed one is recorded per trial under ``failed_checks``); else up to ``max_commits``
+    poses of the filtered set are tried. The options that did not pay were retired in issue
+    43 (git tag ``lab-2026-12``). What each setting was measured to do, seed by seed:
+    ``docs/walls-greedy.md``, "Settings and what they were measured to do
+    (PlannerConfig)"."""
 
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", flat_yaw_spread_deg=180.0)
     )
+    """Algorithm 1's settings (a header course's turned across: :meth:`feasible_for`)."""
 
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    """The engine's settings."""
     support: SupportConfig = field(default_factory=lambda: SupportConfig(method="geometric"))
+    """How Filters 2-3 measure the support polygon (``geometric``; ``contacts``: the paper)."""
     max_trials: int = 8
+    """Stones tried per placement (Algorithm 3)."""
     flat_tolerance_deg: float = 5.0
+    """Top slope below which a top counts as flat, deg (Filter 1)."""
     max_top_slope_deg: float = 15.0
+    """Steepest top that still counts as sloping inward, deg (Filter 1)."""
     commit_seconds: float = 2.0
+    """How long the structure must stand after a placement to commit it, s (``stand``)."""
     tilt_test_deg: float = 3.0
+    """Base tilt the structure must survive to commit a placement, deg (``tilt``; 0: off)."""
     tilt_test_s: float = 0.5
+    """How long each tilt of the tilt check is held, s."""
     commit_tolerance_m: float = 0.003
+    """Most any stone may move in the stand, tilt and fresh checks, m."""
     fresh_stand_s: float = 2.0
+    """Stand in a world rebuilt from the stones' state to commit, s (``fresh``; 0: off)."""
     plan_drift_m: float | None = 0.003
+    """Farthest a placed CoM may lie from its planned pose at commit, m (``drift``; None: off)."""
     max_commits: int = 3
+    """Poses of a placement's filtered set tried against the commit checks."""
     max_candidates_per_placement: int | None = None
+    """Candidates a placement releases before it stops trying stones (None: no budget)."""
     max_seconds_per_placement: float | None = None
+    """Time a placement may spend trying stones, s (None: no budget; machine-dependent)."""
     max_empty_trials: int | None = None
+    """Stones in a row with no feasible pose before a placement gives up (None: off)."""
     level_courses: bool = True
+    """Lay each course to a line: stones tried by how nearly they fill the bed up to it."""
     fit_bin_m: float = 0.002
+    """Bin width of the fit order, and how far below the line a middle stone aims, m."""
     bed_margin_m: float = 0.02
+    """How far along the wall the bed under a placement's region is read, m."""
     shake_commit_m: float = 0.0
+    """Shake amplitude the plan so far, rebuilt, must survive to commit, m (0: off)."""
     shake_commit_hz: float = 2.0
+    """Frequency of that shake, Hz."""
     shake_commit_s: float = 5.0
+    """Duration of that shake, s."""
     shake_commit_tolerance_m: float = 0.01
+    """Most a stone may move in that shake, m."""
     stone_order: str = "random"
+    """Stones a placement tries: ``random`` (Algorithm 3) or ``broad-first`` (broadest)."""
     reseat: bool = False
+    """After each commit, put every placed stone back at its planned pose, at rest."""
     header_courses: tuple[int, ...] = ()
+    """Courses (0: the first) laid as headers, longest extent across the wall."""
     commit_baseline: bool = False
+    """Commit checks allow each stone the motion it shows without the new stone."""
 
     RETIRED = {
         "bed_probes": 0,

@@ -37,23 +37,20 @@ BRUTE_FORCE_FACES = 64  # meshes this small (boxes, wedges) test every triangle
 
 @dataclass(frozen=True)
 class SupportConfig:
-    """How the support polygon of a pose is measured (Section 3.2.2).
-
-    ``method``: ``contacts`` (the engine's contact points pooled over the feasible test's last
-    steps, the paper) or ``geometric`` (the stone's surface points within ``gap_m`` of the
-    structure, :func:`support_patch`). ``face_samples``: area-weighted
-    surface samples added to the mesh's vertices (cached per stone). ``candidate_faces``: how
-    many nearest triangles (by centroid) each point is measured against. ``surface``: the
-    geometry measured, ``collision`` (each stone's convex collision parts, what the engine
-    rests stones on) or ``mesh`` (the stone's own mesh: with 0.7 mm roughness, where two hulls
-    touch the meshes stand up to ~2 mm apart, so a 1 mm gap finds only a few asperities).
-    """
+    """How the support polygon of a pose is measured (Section 3.2.2); the mesh surface's
+    asperities: ``docs/walls-greedy.md``, "Settings and what they were measured to do
+    (SupportConfig)"."""
 
     method: str = "contacts"
+    """``contacts`` (engine contact points, the paper) or ``geometric`` (:func:`support_patch`)."""
     gap_m: float = 0.001
+    """``geometric``: surface points within this of the structure are the patch, m."""
     face_samples: int = 4000
+    """Area-weighted surface samples added to a mesh's vertices (cached per stone)."""
     candidate_faces: int = 8
+    """Nearest triangles (by centroid) each point is measured against."""
     surface: str = "collision"
+    """Geometry measured: ``collision`` (convex parts) or ``mesh`` (the stone's own mesh)."""
 
     def __post_init__(self):
         if self.method not in SUPPORT_METHODS:

@@ -47,44 +47,41 @@ def supporters(fp: FeasiblePose, min_normal_z: float = 0.5) -> set[int]:
 
 @dataclass(frozen=True)
 class Wall:
-    """A straight dry-stone wall. Lengths in m.
-
-    ``corner_band_m``: how far along the wall from each end a corner stone's CoM is released
-    (from ``corner_inset_m``); ``overhang_m``: how far a stone may stick out of the footprint;
-    ``min_gap_m``: the smallest gap in a course worth filling; ``corner_offset_m``: how far
-    inward of the CoM of the outermost stone below the middle of an upper course's corner band
-    lies (None: half the band, so that the band starts over that CoM).
-
-    ``joint_m`` (beyond the paper; None: off): stones are laid tight, as masons lay them. A
-    corner stone is released with its outer end at the wall's end (within ``joint_band_m``),
-    in every course, instead of over the stone below; a stone filling a course from one side
-    with its near end ``joint_m`` to ``joint_m + joint_band_m`` from its neighbour, however it
-    is turned (:attr:`~drystack.feasible.Region.edge`), at ``joint_step_m`` pitch. Without it a
-    stone is released with its CoM over a band and its end lands anywhere from on the
-    neighbour to 4 cm short of it: on the default wall such gaps of 2-5 cm, too narrow for any
-    stone lying flat, ran through courses 2-3 and 95 of the 96 candidates of the fourth
-    course's corner slid into one and fell to the ground (seed 3).
-
-    The wall options that did not pay (stones turned to fit their gaps, through-stones' tops
-    read as level across, broken joints asked for as a preference, by the stones' spans or at
-    the corners) were retired in issue 43; they, and their measurements, are in git tag
-    ``lab-2026-12`` (``docs/walls-greedy.md``).
-    """
+    """A straight dry-stone wall. Lengths in m. ``joint_m`` (beyond the paper; None: off) lays
+    stones tight, as masons lay them: corners with their outer end at the wall's end, a stone
+    filling a course from one side with its near end ``joint_m`` to ``joint_m + joint_band_m``
+    from its neighbour (:attr:`~drystack.feasible.Region.edge`). The wall options that did not
+    pay were retired in issue 43 (git tag ``lab-2026-12``); what the settings were measured to
+    do: ``docs/walls-greedy.md``, "Settings and what they were measured to do (Wall)"."""
 
     length_m: float = 0.32
+    """Length of the wall along +x, m."""
     thickness_m: float = 0.07
+    """Thickness of the wall across (y), m."""
     courses: int = 4
+    """Courses the wall is built in."""
     x0_m: float = 0.0
+    """Where the wall starts along x, m."""
     corner_inset_m: float = 0.03
+    """How far in from a wall end (or a neighbour) a release band starts, m."""
     corner_band_m: float = 0.03
+    """Length of the band along the wall over which a corner's CoM is released, m."""
     corner_offset_m: float | None = None
+    """Upper corner band's middle inward of the stone below's CoM, m (None: half band)."""
     release_half_width_m: float = 0.01
+    """Half-width across the wall of the band over which stones are released, m."""
     overhang_m: float = 0.015
+    """How far a stone may stick out of the wall's footprint, m."""
     min_gap_m: float = 0.05
+    """Smallest gap in a course worth filling, m."""
     middle_margin_m: float = 0.03
+    """How much narrower, each side, than its gap a closing stone's release band is, m."""
     joint_m: float | None = 0.002
+    """Width of the joint a stone is laid from its neighbour, m (None: off, CoM bands)."""
     joint_band_m: float = 0.01
+    """Range beyond ``joint_m`` over which a tight-laid stone's near end is released, m."""
     joint_step_m: float = 0.005
+    """Pitch of the release positions of a tight-laid stone along the wall, m."""
 
     kind = "wall"
     RETIRED = {

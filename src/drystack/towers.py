@@ -80,11 +80,17 @@ class LocalSearchConfig:
     """
 
     iterations: int = 3
+    """Gradient steps of the local search."""
     fd_step_m: float = 0.002
+    """Finite-difference step in x and y, m."""
     fd_step_rad: float = 0.05
+    """Finite-difference step in yaw, rad."""
     move_m: float = 0.003
+    """Length of a descent step in x and y, m."""
     move_rad: float = 0.08
+    """Length of a descent step in yaw, rad."""
     backtracks: int = 2
+    """Times a step is halved until the cost falls."""
 
 
 @dataclass(frozen=True)
@@ -101,8 +107,11 @@ class LookaheadConfig:
     """
 
     candidates: int = 6
+    """Poses per trial stone that are looked ahead from (drawn at random if more)."""
     probe_stones: int = 2
+    """Other remaining stones released on each such pose."""
     orientations_per_position: int = 2
+    """Orientations per release position of each probe stone."""
 
 
 @dataclass(frozen=True)
@@ -118,18 +127,31 @@ class TowerConfig:
     feasible: FeasibleConfig = field(
         default_factory=lambda: FeasibleConfig(sampler="flat", orientations_per_position=6)
     )
+    """Algorithm 1's settings."""
     physics: PhysicsConfig = field(default_factory=PhysicsConfig)
+    """The engine's settings."""
     max_trials: int = 5
+    """Stones tried per placement (Algorithm 3)."""
     commit_seconds: float = 2.0
+    """How long the tower must stand after a placement to commit it, s."""
     commit_tolerance_m: float = 0.003
+    """Most any stone may move in that stand, m."""
     fresh_stand_s: float = 0.0
+    """Stand in a world rebuilt from the stones' state to commit, s (0: off)."""
     max_commits: int = 3
+    """Poses of a placement tried against the commit checks."""
     local_search: LocalSearchConfig = field(default_factory=LocalSearchConfig)
+    """Furrer et al.'s local pose search (the ``proposed`` method's)."""
     lookahead: LookaheadConfig = field(default_factory=LookaheadConfig)
+    """The ``lookahead`` method's look-ahead."""
     stone_order: str = "random"
+    """Stones a placement tries: ``random`` (Algorithm 3) or ``broad-first`` (broadest)."""
     verify_commit_s: float = 0.0
+    """Stand the plan so far, rebuilt from its poses, must pass to commit, s (0: off)."""
     verify_tolerance_m: float = 0.01
+    """Most a stone may move in that stand, m."""
     support: SupportConfig = field(default_factory=SupportConfig)
+    """How the support polygon is measured."""
 
     def __post_init__(self):
         check_stone_order(self.stone_order)

@@ -188,18 +188,31 @@ class LayoutConfig:
     (:attr:`Lay.top_flat`; in proportion)."""
 
     joint_m: float = 0.002
+    """Width of a joint between neighbours, m."""
     bond_m: float = 0.02
+    """Joints this far or farther along the wall from every joint below cost nothing, m."""
     max_width_m: float = 0.1
+    """Widest a stone may lie across the wall, m (the planner sets it from the wall)."""
     close_under_m: float = 0.006
+    """Most a course may end short of its end and still close, m."""
     close_over_m: float = 0.004
+    """Most a course's last stone may stick out past the wall's end, m."""
     joint_cost_m: float = 0.02
+    """Cost of a joint right over a joint below (in proportion to ``bond_m``), m."""
     stone_cost_m: float = 0.004
+    """Cost of each stone laid, m."""
     header_cost_m: float = -0.004
+    """Cost of a stone laid as a header (negative: preferred), m."""
     peak_cost_m: float = 0.015
+    """Cost of a top face covering none of :data:`FLAT_TOP` (in proportion), m."""
     opening_cost: float = 5.0
+    """Cost per metre of opening left where the course closes, m/m."""
     max_misfit_m: float = 0.025
+    """Most a stone's thickness may miss its bed's height up to the line, m."""
     beam: int = 48
+    """Partial layouts the beam search keeps."""
     max_stones: int = 9
+    """Most stones in a layout."""
 
 
 @dataclass(frozen=True)
