@@ -57,6 +57,12 @@ class PhysicsConfig:
     friction_anchor: bool = False
     """Keep each contact's friction anchor, so stones held by static friction do not creep."""
 
+    LIMITS = {
+        "positive": ("timestep_s", "gravity_m_s2", "solver_iterations"),
+        "non_negative": ("ground_friction", "restitution", "rolling_friction", "spinning_friction"),
+    }
+    """The limits of recorded engine settings (:func:`~drystack.records.from_json`)."""
+
     def to_json(self) -> dict:
         """The settings as a dict; ``friction_anchor`` only when on, so that the record of
         settings made before it existed (and the cache names hashed from it) stays the same."""

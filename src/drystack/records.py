@@ -6,8 +6,8 @@ number``) instead of a silent default."""
 from __future__ import annotations
 
 import math
-from collections.abc import Collection, Mapping
-from dataclasses import MISSING, fields, is_dataclass, replace
+from collections.abc import Mapping
+from dataclasses import fields, is_dataclass, replace
 from types import UnionType
 from typing import Any, Union, get_args, get_origin, get_type_hints
 
@@ -40,116 +40,50 @@ def _number(v: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
-def record_fields(
-    cls,
-    record: Any,
-    where: str,
-    *,
-    positive: Collection[str] = (),
-    non_negative: Collection[str] = (),
-    choices: Mapping[str, Collection[str]] | None = None,
-) -> dict:
-    """The keyword arguments of ``cls`` (a dataclass whose fields have plain defaults) that
-    ``record`` sets, each of the type of its field's default (bool, int, float or str; an int
-    field also takes a whole float such as ``120.0``, a float field an int).
-
-    A field the record leaves out is left out (``cls`` gives it its default). Fields named in ``positive`` must be > 0, in
-    ``non_negative`` >= 0, in ``choices`` one of the strings given; a number must be finite.
-
-    Raises:
-        DrystackError: ``where.field: value is not ...``, one line, for the first bad value,
-            ``where: unknown field 'key'`` for a key that is no field of ``cls``, or
-            ``where: value is not an object`` where ``record`` is not a JSON object.
-    """
-    if not isinstance(record, Mapping):
-        raise DrystackError(f"{where}: {shown(record)} is not an object")
-    known = {f.name for f in fields(cls)}
-    unknown = [k for k in record if k not in known]
-    if unknown:
-        raise DrystackError(f"{where}: unknown field {shown(unknown[0])}")
-    choices = choices or {}
-    out = {}
-    for f in fields(cls):
-        if f.name not in record or f.default is MISSING:
-            continue
-        v, name, default = record[f.name], f"{where}.{f.name}", f.default
-        if isinstance(default, bool):
-            if not isinstance(v, bool):
-                raise DrystackError(f"{name}: {shown(v)} is not true or false")
-            value = v
-        elif isinstance(default, int):
-            value = _integer(v)
-            if f.name in positive and (value is None or value < 1):
-                raise DrystackError(f"{name}: {shown(v)} is not a positive integer")
-            if f.name in non_negative and (value is None or value < 0):
-                raise DrystackError(f"{name}: {shown(v)} is not an integer >= 0")
-            if value is None:
-                raise DrystackError(f"{name}: {shown(v)} is not an integer")
-        elif isinstance(default, float):
-            value = _number(v)
-            if f.name in positive and (value is None or value <= 0):
-                raise DrystackError(f"{name}: {shown(v)} is not a positive number")
-            if f.name in non_negative and (value is None or value < 0):
-                raise DrystackError(f"{name}: {shown(v)} is not a number >= 0")
-            if value is None:
-                raise DrystackError(f"{name}: {shown(v)} is not a finite number")
-        elif isinstance(default, str):
-            if f.name in choices and v not in choices[f.name]:
-                raise DrystackError(
-                    f"{name}: {shown(v)} is not one of {', '.join(choices[f.name])}"
-                )
-            if not isinstance(v, str):
-                raise DrystackError(f"{name}: {shown(v)} is not a string")
-            value = v
-        else:
-            value = v
-        out[f.name] = value
-    return out
-
-
 def config_from_record(cls, record: Any, where: str, **checks):
-    """``cls(**record_fields(cls, record, where, **checks))``; a ValueError of ``cls``'s own
-    checks becomes a one-line DrystackError that names ``where``."""
-    kwargs = record_fields(cls, record, where, **checks)
-    try:
-        return cls(**kwargs)
-    except ValueError as e:
-        raise DrystackError(f"{where}: {e}") from None
+    """``cls``'s defaults with the fields ``record`` sets, read by :func:`from_json` (the one
+    reader of recorded settings), ``checks`` (``positive``, ``non_negative``, ``choices``)
+    added to the class's own :attr:`LIMITS`."""
+    return from_json(cls, record, where, {cls: checks} if checks else None)
 
 
 RETIRED_TAG = "lab-2026-12"
 """The git tag that holds the settings retired in issue 43, with their code and measurements."""
 
 
-def settings_from_json(
+def from_json(
     base,
     record: Any,
     where: str,
     checks: Mapping[type, Mapping[str, Any]] | None = None,
 ):
-    """``base`` (a frozen dataclass of settings) with the fields ``record`` (a JSON object)
-    sets; the fields it leaves out keep ``base``'s values. A field that is itself settings (a
-    dataclass) is read the same way over ``base``'s value, so that a record may set one field
-    of it; a value is checked against its field's type (bool, int, float, str, ``X | None``, a
-    tuple of those, a nested dataclass), a number must be finite, and ``checks`` (by class: the
-    ``positive``, ``non_negative`` and ``choices`` of :func:`record_fields`) add limits.
+    """``base`` (a frozen dataclass of settings, or such a class: its defaults) with the fields
+    ``record`` (a JSON object) sets; the fields it leaves out keep ``base``'s values. This is
+    the one reader of recorded settings (a plan's ``parameters``, ``--config``). A field that
+    is itself settings (a dataclass) is read the same way over ``base``'s value, so that a
+    record may set one field of it; a value is checked against its field's type (bool, int,
+    float, str, ``X | None``, a tuple of those, a nested dataclass), a number must be finite,
+    and the class's ``LIMITS`` and ``checks`` (by class: ``positive``, ``non_negative`` and
+    ``choices``) add limits.
 
     A field the class has retired (its ``RETIRED``: name -> the value that turned it off, e.g.
     :attr:`drystack.planner.PlannerConfig.RETIRED`) is accepted at that value, as records
     written before hold it, and ignored.
 
     Raises:
-        DrystackError: one line naming the first bad field: ``where.key: unknown field``, a
-            retired field set on, a value not of its field's type or outside its limits, or
-            the class's own check (a ValueError of its ``__post_init__``).
+        DrystackError: one line naming the first bad field by its path: ``where.key: unknown
+            field``, a retired field set on, a value not of its field's type or outside its
+            limits, or the class's own check (a ValueError of its ``__post_init__``).
     """
+    if isinstance(base, type):
+        base = base()
     cls = type(base)
     if not isinstance(record, Mapping):
         raise DrystackError(f"{where}: {shown(record)} is not an object")
     hints = get_type_hints(cls)
     names = {f.name for f in fields(cls)}
     retired = getattr(cls, "RETIRED", {})
-    limits = (checks or {}).get(cls, {})
+    limits = _limits(cls, checks)
     changes = {}
     for key, value in record.items():
         name = f"{where}.{key}"
@@ -170,6 +104,21 @@ def settings_from_json(
         raise DrystackError(f"{where}: {e}") from None
 
 
+settings_from_json = from_json
+"""The name :func:`from_json` had."""
+
+
+def _limits(cls, checks: Mapping[type, Mapping[str, Any]] | None) -> dict:
+    """The class's own ``LIMITS`` with those ``checks`` gives it."""
+    own = dict(getattr(cls, "LIMITS", {}))
+    for kind, value in (checks or {}).get(cls, {}).items():
+        if kind == "choices":
+            own["choices"] = {**own.get("choices", {}), **value}
+        else:
+            own[kind] = (*own.get(kind, ()), *value)
+    return own
+
+
 def _same(value: Any, off: Any) -> bool:
     """Whether a recorded ``value`` is ``off`` (a number equal to it, not a bool for a number)."""
     if isinstance(off, bool) or off is None:
@@ -188,11 +137,11 @@ def _limit(key: str, value: Any, raw: Any, name: str, limits: Mapping[str, Any])
 
 
 def _typed(hint: Any, v: Any, name: str, current: Any, checks) -> Any:
-    """``v`` read as a value of type ``hint`` (see :func:`settings_from_json`)."""
+    """``v`` read as a value of type ``hint`` (see :func:`from_json`)."""
     origin, args = get_origin(hint), get_args(hint)
     if is_dataclass(hint):
         base = current if isinstance(current, hint) else hint()
-        return settings_from_json(base, v, name, checks)
+        return from_json(base, v, name, checks)
     if origin in (Union, UnionType):
         if v is None and type(None) in args:
             return None

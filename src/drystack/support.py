@@ -52,6 +52,13 @@ class SupportConfig:
     surface: str = "collision"
     """Geometry measured: ``collision`` (convex parts) or ``mesh`` (the stone's own mesh)."""
 
+    LIMITS = {
+        "positive": ("gap_m", "candidate_faces"),
+        "non_negative": ("face_samples",),
+        "choices": {"method": SUPPORT_METHODS, "surface": SUPPORT_SURFACES},
+    }
+    """The limits of recorded support settings (:func:`~drystack.records.from_json`)."""
+
     def __post_init__(self):
         if self.method not in SUPPORT_METHODS:
             raise ValueError(

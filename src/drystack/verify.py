@@ -17,7 +17,7 @@ import numpy as np
 from drystack.geometry import rotation_angle, translation_distance
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan
-from drystack.records import config_from_record
+from drystack.records import from_json
 
 
 @dataclass(frozen=True)
@@ -105,11 +105,8 @@ def _displacements(world: World, plan: Plan, bodies: dict[str, int]) -> list[Sto
     return out
 
 
-PHYSICS_CHECKS = {
-    "positive": ("timestep_s", "gravity_m_s2", "solver_iterations"),
-    "non_negative": ("ground_friction", "restitution", "rolling_friction", "spinning_friction"),
-}
-"""The limits of recorded engine settings (:func:`~drystack.records.record_fields`)."""
+PHYSICS_CHECKS = PhysicsConfig.LIMITS
+"""The limits of recorded engine settings (:attr:`PhysicsConfig.LIMITS`)."""
 
 
 def planned_physics(plan: Plan) -> PhysicsConfig:
@@ -125,9 +122,7 @@ def planned_physics(plan: Plan) -> PhysicsConfig:
     planner = parameters.get("planner")
     if not isinstance(planner, dict) or "physics" not in planner:
         return PhysicsConfig()
-    return config_from_record(
-        PhysicsConfig, planner["physics"], "parameters.planner.physics", **PHYSICS_CHECKS
-    )
+    return from_json(PhysicsConfig, planner["physics"], "parameters.planner.physics")
 
 
 def verify(

@@ -95,22 +95,11 @@ def wall_settings(args):
         DrystackError: an unknown variant, or a ``--config`` file that is missing, not JSON, or
             holds an unknown or ill-typed field (one line, naming the field).
     """
-    from drystack.physics import PhysicsConfig
     from drystack.policies import WALL_POLICIES
-    from drystack.records import settings_from_json, shown
-    from drystack.support import SUPPORT_METHODS, SUPPORT_SURFACES, SupportConfig
+    from drystack.records import from_json, shown
     from drystack.targets import Wall
     from drystack.variants import DEFAULT_WALL_VARIANT, wall_variant
-    from drystack.verify import PHYSICS_CHECKS
 
-    checks = {
-        PhysicsConfig: PHYSICS_CHECKS,
-        SupportConfig: {
-            "positive": ("gap_m", "candidate_faces"),
-            "non_negative": ("face_samples",),
-            "choices": {"method": SUPPORT_METHODS, "surface": SUPPORT_SURFACES},
-        },
-    }
     record, where = ({}, "--config") if args.config is None else read_config(args.config)
     settings, wall_record, policy = dict(record), {}, "hierarchical"
     planner = settings.pop("planner", None)
@@ -137,7 +126,7 @@ def wall_settings(args):
             )
     base = variant.settings()
     try:
-        config = settings_from_json(base, settings, where, checks)
+        config = from_json(base, settings, where)
     except DrystackError as e:
         top_level = str(e).startswith(f"{where}: unknown field")
         if variant.planner == "mason" and args.variant is None and top_level:
@@ -146,7 +135,7 @@ def wall_settings(args):
                 '"greedy", for the greedy planner\'s)'
             ) from None
         raise
-    wall = settings_from_json(Wall(), wall_record, f"{where}.wall")
+    wall = from_json(Wall, wall_record, f"{where}.wall")
     size = {"length_m": args.length, "thickness_m": args.thickness, "courses": args.courses}
     try:
         wall = replace(wall, **{k: v for k, v in size.items() if v is not None})

@@ -18,8 +18,8 @@ from drystack.geometry import Pose
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, TowerFilter, WallFilter
-from drystack.records import config_from_record
-from drystack.support import SUPPORT_METHODS, SUPPORT_SURFACES, SupportConfig
+from drystack.records import from_json
+from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower, Wall
 
 # ---------------------------------------------------------------------------------------------
@@ -27,16 +27,17 @@ from drystack.targets import PlacedStone, Tower, Wall
 
 
 def _feasible_config(plan: Plan) -> FeasibleConfig:
-    """The plan's own feasible-test settings (from its parameters), else the defaults."""
-    stored = plan.parameters.get("planner", {}).get("feasible", {}) if plan.parameters else {}
-    known = {f.name for f in fields(FeasibleConfig)}
-    kw = {
-        k: (tuple(v) if isinstance(v, list) else v) for k, v in (stored or {}).items() if k in known
-    }
-    try:
-        return FeasibleConfig(**kw)
-    except (TypeError, ValueError):
+    """The plan's own feasible-test settings (``parameters.planner.feasible``), else the
+    defaults.
+
+    Raises:
+        DrystackError: the recorded settings name an unknown field or hold a value not of its
+            field's type (one line, naming it).
+    """
+    planner = plan.parameters.get("planner") if isinstance(plan.parameters, dict) else None
+    if not isinstance(planner, dict) or "feasible" not in planner:
         return FeasibleConfig()
+    return from_json(FeasibleConfig, planner["feasible"], "parameters.planner.feasible")
 
 
 def _support_config(plan: Plan) -> SupportConfig:
@@ -50,14 +51,7 @@ def _support_config(plan: Plan) -> SupportConfig:
     planner = plan.parameters.get("planner") if isinstance(plan.parameters, dict) else None
     if not isinstance(planner, dict) or "support" not in planner:
         return SupportConfig()
-    return config_from_record(
-        SupportConfig,
-        planner["support"],
-        "parameters.planner.support",
-        positive=("gap_m", "candidate_faces"),
-        non_negative=("face_samples",),
-        choices={"method": SUPPORT_METHODS, "surface": SUPPORT_SURFACES},
-    )
+    return from_json(SupportConfig, planner["support"], "parameters.planner.support")
 
 
 def target_of(plan: Plan) -> Wall | Tower | None:
