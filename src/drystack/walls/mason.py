@@ -95,8 +95,6 @@ class MasonConfig:
     """A pose's score per unit of slope of the faces it bears on, m."""
     min_top_flat: float = 0.2
     """Share of flat top a stone needs below the top course (:attr:`Lay.top_flat`)."""
-    ridge_weight: float = 1.0
-    """Cost per metre of spread of a pose's top across the middle of the wall (m/m)."""
     stand_s: float = 1.5
     """How long the wall must stand (near stones dynamic) to commit a stone, s."""
     stand_tolerance_m: float = 0.003
@@ -589,8 +587,6 @@ class MasonPlanner:
                 + self.config.flat_weight_m * tilt
                 + self.config.slope_weight_m * _bearing_slope(fp)
             )
-            if self.config.ridge_weight > 0 and course < self.wall.courses - 1:
-                score += self.config.ridge_weight * _top_spread(pts, self.wall.thickness_m)
             if side == "left" or side == "gap":
                 rest = self._rest_cost(hi, end, side)
                 score += rest
@@ -680,34 +676,6 @@ class MasonPlanner:
             steps=[*self.steps, step],
             seed=self.seed,
         )
-
-
-def _top_spread(points: np.ndarray, thickness_m: float, inset_m: float = 0.005) -> float:
-    """How far (m) the top of the convex hull of ``points`` (a placed stone's hull, world
-    frame) rises and falls over the bed it offers the next course: the spread of its top
-    heights on a 3 mm grid over its extent along the wall (less ``inset_m`` at each end) and
-    the middle half of the wall's thickness. 0 for a level, flat top."""
-    from scipy.spatial import ConvexHull
-
-    hull = ConvexHull(points)
-    n, d = hull.equations[:, :3], hull.equations[:, 3]
-    up = n[:, 2] > 1e-6
-    lo, hi = points[:, 0].min() + inset_m, points[:, 0].max() - inset_m
-    if hi <= lo:
-        return 0.0
-    xs = np.arange(lo, hi + 1e-9, 0.003)
-    ys = np.linspace(-0.25 * thickness_m, 0.25 * thickness_m, 7)
-    xy = np.array([(x, y) for x in xs for y in ys])
-    # the top at (x, y): the lowest of the up-facing faces' planes over it
-    z = (-(d[up][None, :] + xy @ n[up, :2].T) / n[up, 2][None, :]).min(axis=1)
-    inside = (
-        hull.equations[~up][:, :2] @ xy.T
-        + hull.equations[~up][:, 3:4]
-        + hull.equations[~up][:, 2:3] * z[None, :]
-        <= 1e-9
-    ).all(axis=0)
-    z = z[inside & (z > points[:, 2].min())]
-    return float(z.max() - z.min()) if len(z) else 0.0
 
 
 def graded(stones: list[Stone], courses: int) -> dict[str, int]:
