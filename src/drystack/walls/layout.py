@@ -362,3 +362,12 @@ def layout(
     if best.slots or np.isfinite(best.cost):
         return best
     return empty
+
+
+def graded(stones: list[Stone], courses: int) -> dict[str, int]:
+    """The course (0: the first) each stone is graded for: the stones sorted by how thick they
+    lie (their thinnest lay), thickest first, shared out evenly over the courses, as a mason
+    sorts the pile (large stones low)."""
+    order = sorted(stones, key=lambda s: (-min(lay.height_m for lay in lays(s)), s.id))
+    per = len(order) / courses
+    return {s.id: min(courses - 1, int(i / per)) for i, s in enumerate(order)}

@@ -49,11 +49,12 @@ from drystack.plan import Plan, Step
 from drystack.stones import Stone
 from drystack.targets import PlacedStone, Wall
 from drystack.verify import verify
-from drystack.walls.layout import Bed, Lay, Layout, LayoutConfig, joint_miss, layout, lays
+from drystack.walls.layout import Bed, Lay, LayoutConfig, graded, joint_miss, layout, lays
 from drystack.walls.quality import COMPLETE_STONES, openings
 
 if TYPE_CHECKING:
     from drystack.parallel import CandidatePool
+    from drystack.walls.layout import Layout
 
 Progress = Callable[[int, int, str], None]
 
@@ -676,15 +677,6 @@ class MasonPlanner:
             steps=[*self.steps, step],
             seed=self.seed,
         )
-
-
-def graded(stones: list[Stone], courses: int) -> dict[str, int]:
-    """The course (0: the first) each stone is graded for: the stones sorted by how thick they
-    lie (their thinnest lay), thickest first, shared out evenly over the courses, as a mason
-    sorts the pile (large stones low)."""
-    order = sorted(stones, key=lambda s: (-min(lay.height_m for lay in lays(s)), s.id))
-    per = len(order) / courses
-    return {s.id: min(courses - 1, int(i / per)) for i, s in enumerate(order)}
 
 
 def _bearing_slope(fp: FeasiblePose) -> float:
