@@ -220,3 +220,30 @@ def test_the_mason_settings_at_another_engine_rate_last_as_long():
     assert fast.physics.timestep_s == pytest.approx(1 / 480)
     assert fast.settle.hold_steps == 2 * base.settle.hold_steps
     assert fast.stand_s == base.stand_s and fast.to_json()["physics"]["timestep_s"] == 1 / 480
+
+
+def test_a_stone_is_released_over_the_middle_of_the_stones_below():
+    from drystack.physics import World
+    from drystack.targets import PlacedStone
+    from drystack.walls.mason import MasonConfig, MasonPlanner
+
+    stones = [box(0.1, 0.05, 0.03, f"b{i}") for i in range(8)]
+    planner = MasonPlanner(stones, Wall(length_m=0.2, courses=2), MasonConfig(), seed=0)
+    planner.placed = {}
+    with World(planner.config.physics) as world:
+        planner.world = world
+        # course 1: one box 4 mm off the wall's middle line, one 20 mm off the other way
+        for i, (x, y) in enumerate([(0.05, 0.004), (0.15, -0.02)]):
+            body = world.body(stones[i])
+            pose = Pose.from_arrays([x, y, 0.015], [0, 0, 0, 1])
+            world.set_pose(body, pose)
+            planner.placed[body] = PlacedStone.at(body, stones[i], pose, 0, "middle")
+        planner.course_now = 0
+        assert planner._bed_middle(0.0, 0.1) == 0.0  # the first course: the ground
+        planner.course_now = 1
+        assert planner._bed_middle(0.0, 0.1) == pytest.approx(0.004)
+        # the second box lies too far off the line: the release stops 10 mm from it
+        assert planner._bed_middle(0.1, 0.2) == pytest.approx(-0.01)
+        # over both, 3 cm on the first and 2 cm on the second: weighted by what lies under
+        middle = (0.03 * 0.004 + 0.02 * -0.02) / 0.05
+        assert planner._bed_middle(0.07, 0.12) == pytest.approx(middle)

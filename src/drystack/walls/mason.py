@@ -96,6 +96,8 @@ class MasonConfig:
     """A pose's score per unit of slope of the faces it bears on, m."""
     min_top_flat: float = 0.2
     """Share of flat top a stone needs below the top course (:attr:`Lay.top_flat`)."""
+    bed_middle_max_m: float = 0.01
+    """Farthest a stone is released off the wall's middle line to sit over the stones below, m."""
     stand_s: float = 1.5
     """How long the wall must stand (near stones dynamic) to commit a stone, s."""
     stand_tolerance_m: float = 0.003
@@ -554,7 +556,8 @@ class MasonPlanner:
         record: Placement,
     ) -> list[_Candidate]:
         """Release ``lay``'s stone with its CoM over each of ``xs`` (across the wall, its hull
-        centred), just over the structure; score the poses where it stayed."""
+        centred over :meth:`_bed_middle`, swayed by ``sways_m``), just over the structure;
+        score the poses where it stayed."""
         stone, world = lay.stone, self.world
         body = world.body(stone)
         if not world.is_parked(body):
@@ -564,7 +567,7 @@ class MasonPlanner:
             release_pose(
                 world,
                 stone,
-                np.array([x, y - lay.y_mid_m]),
+                np.array([x, self._bed_middle(x + lay.x_lo_m, x + lay.x_hi_m) + y - lay.y_mid_m]),
                 lay.rotation,
                 self.config.settle.clearance_m,
                 tops,
@@ -599,6 +602,27 @@ class MasonPlanner:
                 )
             out.append(_Candidate(lay, fp, score, (lo, hi)))
         return out
+
+    def _bed_middle(self, lo: float, hi: float) -> float:
+        """Where across the wall (m, y) the course below bears a stone laid from ``lo`` to ``hi``
+        along it: the middle of the stones below across the wall, weighted by how far each
+        runs under it (0 on the ground), kept within ``bed_middle_max_m`` of the wall's
+        middle line."""
+        world = self.world
+        weights, middles = [], []
+        for body, p in self.placed.items():
+            if p.course != self.course_now - 1:
+                continue
+            under = min(hi, p.x_range[1]) - max(lo, p.x_range[0])
+            if under <= 0:
+                continue
+            y = world.pose(body).apply(np.vstack(world.stone_of(body).parts))[:, 1]
+            weights.append(under)
+            middles.append(0.5 * (y.min() + y.max()))
+        if not weights:
+            return 0.0
+        limit = self.config.bed_middle_max_m
+        return float(np.clip(np.average(middles, weights=weights), -limit, limit))
 
     def _rest_cost(self, reach: float, end: float, side: str) -> float:
         """What laying the rest of the course from ``reach`` to ``end`` costs (its layout's),
