@@ -563,16 +563,17 @@ class MasonPlanner:
         if not world.is_parked(body):
             world.park(body)
         tops = HullTops(world)
+        middles = [self._bed_middle(x + lay.x_lo_m, x + lay.x_hi_m) for x in xs]
         starts = [
             release_pose(
                 world,
                 stone,
-                np.array([x, self._bed_middle(x + lay.x_lo_m, x + lay.x_hi_m) + y - lay.y_mid_m]),
+                np.array([x, middle + y - lay.y_mid_m]),
                 lay.rotation,
                 self.config.settle.clearance_m,
                 tops,
             )
-            for x in xs
+            for x, middle in zip(xs, middles, strict=True)
             for y in self.config.sways_m
         ]
         run = evaluate_starts(world, stone, starts, self.config.settle, pool=self.pool)
