@@ -283,10 +283,9 @@ def test_a_wall_config_takes_retired_settings_off_as_records_hold_them(
         pass
 
     monkeypatch.setattr(planner, "plan_wall", lambda *a, **k: seen.append(a[3]) or _raise(Stop))
-    record = PlannerConfig().to_json()
-    assert record["bed_probes"] == 0 and record["feasible"]["reseed"] is False
-    record |= {"min_bed_m2": None, "quoins": False, "course_retries": 0}
-    record["feasible"] |= {"screen_factor": 1}
+    # as plans recorded the greedy planner's settings before format 2: retired options, off
+    record = {"bed_probes": 0, "min_bed_m2": None, "quoins": False, "course_retries": 0}
+    record["feasible"] = {"reseed": False, "screen_factor": 1}
     config = write_config(tmp_path / "old.json", record)
     out = ["--generate", "shale:6", "--out", str(tmp_path / "w")]
     with pytest.raises(Stop):

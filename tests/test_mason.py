@@ -200,7 +200,7 @@ def test_drystack_wall_reads_the_mason_settings_from_a_file(tmp_path, capsys, mo
     record = MasonConfig().to_json()  # as a mason plan records it, "planner": "mason" in it
     record["choices"] = 4
     record["layout"] = {"beam": 12}
-    record["settle"] |= {"reseed": False, "screen_factor": 1}  # retired, off: as old plans have
+    record["settle"] = {"reseed": False, "screen_factor": 1}  # retired, off: as old plans have
     config = tmp_path / "mason.json"
     config.write_text(json.dumps(record | {"wall": {"length_m": 0.4}}))
     with pytest.raises(Stop):

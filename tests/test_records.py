@@ -24,7 +24,7 @@ def record(config) -> dict:
     """What a plan records of ``config``, through a JSON file."""
     d = config.to_json() if hasattr(config, "to_json") else asdict(config)
     d = {k: v for k, v in d.items() if not (k == "type" and isinstance(config, Wall))}
-    d = {k: v for k, v in d.items() if not (k == "planner" and isinstance(config, MasonConfig))}
+    d = {k: v for k, v in d.items() if k not in ("planner", "format")}
     return json.loads(json.dumps(d))
 
 
@@ -98,3 +98,30 @@ def test_retired_fields_at_their_off_values_still_load():
 def test_a_base_keeps_what_the_record_leaves_out():
     base = replace(PlannerConfig(), max_trials=4)
     assert from_json(base, {"fit_bin_m": 0.003}, "x") == replace(base, fit_bin_m=0.003)
+
+
+def test_an_infinite_setting_is_recorded_as_inf_and_read_back_where_its_field_allows_it():
+    """JSON has no infinity: the paper's exact settle test (no structure limit, no early exit)
+    is recorded as "inf" and read back; a field that may not be infinite refuses it."""
+    paper_test = FeasibleConfig(max_structure_shift_m=math.inf, early_exit_factor=math.inf)
+    config = replace(PlannerConfig(), feasible=paper_test)
+    rest = {k: v for k, v in config.to_json().items() if k not in ("planner", "format")}
+    assert rest["feasible"]["early_exit_factor"] == "inf"
+    assert from_json(PlannerConfig, json.loads(json.dumps(rest, allow_nan=False)), "x") == config
+    with pytest.raises(DrystackError, match=r"x.hold_drift_m: 'inf' is not a finite number"):
+        from_json(FeasibleConfig, {"hold_drift_m": "inf"}, "x")
+    with pytest.raises(DrystackError, match=r"x.max_trials: 'inf' is not an integer"):
+        from_json(PlannerConfig, {"max_trials": "inf"}, "x")
+
+
+def test_a_settings_format_this_drystack_does_not_read_is_refused(tmp_path, capsys):
+    from drystack.cli import main
+
+    settings = tmp_path / "newer.json"
+    settings.write_text(json.dumps({"planner": "mason", "format": 9}))
+    code = main(
+        ["wall", "--generate", "shale:8", "--config", str(settings), "--out", str(tmp_path / "w")]
+    )
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and len(err) == 1 and "format: 9 is not a settings format" in err[0]
+    assert not (tmp_path / "w").exists()

@@ -3,7 +3,7 @@ search, and the experiment's files: towers.csv, resume after an interruption, th
 one process or two, Table 1 and Fig. 5."""
 
 import json
-from dataclasses import replace
+from dataclasses import asdict, replace
 
 import numpy as np
 import pytest
@@ -199,9 +199,11 @@ def test_an_interrupted_run_resumes_without_losing_or_repeating_towers(shale_sto
     # the folder belongs to one experiment
     with pytest.raises(DrystackError, match="other settings"):
         check_run_folder(tmp_path, replace(exp, seed=4))
-    # a record made before a setting was added ran with its default: the same settings
+    # a record of every field (before format 2), made before a setting was added, ran with its
+    # default: the same settings
     run = tmp_path / "run.json"
     recorded = json.loads(run.read_text())
+    recorded["planner"] = json.loads(json.dumps(asdict(exp.config)))
     del recorded["planner"]["feasible"]["release_heights"]
     run.write_text(json.dumps(recorded))
     check_run_folder(tmp_path, exp)
@@ -347,8 +349,8 @@ def test_verify_rebuilds_a_plan_at_the_engine_rate_it_was_planned_at(short_tower
     assert planned_physics(recorded(solver_iterations=120.0)).solver_iterations == 120
     anchored = CONFIG.to_json() | {"physics": PhysicsConfig(friction_anchor=True).to_json()}
     assert planned_physics(replace(short_tower, parameters={"planner": anchored})).friction_anchor
-    for off in (CONFIG, PlannerConfig()):  # off: recorded as before it existed
-        assert "friction_anchor" not in off.to_json()["physics"]
+    for off in (CONFIG, PlannerConfig()):  # the defaults: no physics recorded
+        assert "physics" not in off.to_json()
     odd = (
         {"timestep_s": "fast"},
         {"timestep_s": 0},

@@ -507,28 +507,36 @@ def test_a_span_misfit_is_how_far_a_stone_turned_flat_falls_short_of_or_exceeds_
     assert span_misfit(slab, ((0.0, 0.04), (0.1, 0.2))) == pytest.approx(0.1 - np.hypot(0.05, 0.08))
 
 
-def test_the_default_settings_records_are_those_of_before_options_were_retired():
-    """The settings retired in issue 43 (git tag lab-2026-12) that every record held are still
-    written, at their values off, so that a default plan's settings and target, and the
-    benchmarks' cache names and tower runs' run.json hashed or compared from them, stay the
-    same; the others are not written."""
+def test_a_plan_records_only_the_settings_that_differ_from_the_defaults():
+    """A planner's settings record (format 2) is its name, the format and the fields that
+    differ from its class's defaults, nested where settings nest; the retired options are not
+    written; the target's record is unchanged (the committed runs compare it)."""
     import hashlib
 
+    from drystack.records import SETTINGS_FORMAT, from_json
     from drystack.towers import TowerConfig
+    from drystack.variants import WALL_VARIANTS
 
     def digest(record):
         return hashlib.sha256(json.dumps(record, sort_keys=True).encode()).hexdigest()[:10]
 
-    record = PlannerConfig().to_json()
-    assert digest(record) == "6bb555f3d0"
-    assert digest(Wall().to_json()) == "b4beb98669"
-    assert digest(TowerConfig().to_json()) == "bc63196852"
-    assert {k: record[k] for k in PlannerConfig.RETIRED_RECORDED} == {
-        k: PlannerConfig.RETIRED[k] for k in PlannerConfig.RETIRED_RECORDED
+    assert PlannerConfig().to_json() == {"planner": "greedy", "format": SETTINGS_FORMAT}
+    assert TowerConfig().to_json() == {"planner": "tower", "format": SETTINGS_FORMAT}
+    paper = WALL_VARIANTS["paper"].settings()
+    assert paper.to_json() == {
+        "planner": "greedy",
+        "format": SETTINGS_FORMAT,
+        "feasible": {"sampler": "uniform"},
+        "support": {"method": "contacts"},
     }
-    assert not (set(PlannerConfig.RETIRED) - set(PlannerConfig.RETIRED_RECORDED)) & set(record)
-    assert record["feasible"]["reseed"] is False and "screen_factor" not in record["feasible"]
-    assert TowerConfig().to_json()["feasible"]["screen_factor"] == 1
+    fast = PlannerConfig().at_rate(480.0)
+    record = fast.to_json()
+    assert set(record) == {"planner", "format", "physics", "feasible"}
+    assert record["physics"] == {"timestep_s": 1 / 480}
+    for config in (paper, fast, replace(CONFIG, reseat=True)):
+        rest = {k: v for k, v in config.to_json().items() if k not in ("planner", "format")}
+        assert from_json(PlannerConfig, rest, "x") == config
+    assert digest(Wall().to_json()) == "b4beb98669"
     assert Wall().to_json()["fit_spans"] is False and "bond_m" not in Wall().to_json()
     for retired in PlannerConfig.RETIRED:
         with pytest.raises(TypeError):

@@ -87,10 +87,13 @@ class FeasibleConfig:
     RETIRED = {"reseed": False, "screen_factor": 1, "screen_gap_m": 0.004, "screen_grid_m": 0.002}
     """The settings retired in issue 43 (a release once more where a candidate came to rest,
     and a screen of the orientations by the support they promise; git tag ``lab-2026-12``),
-    each at the value that turned it off. The records of these settings held them (the wall
-    planner's ``reseed`` alone): :meth:`to_json` still writes them so that the records (a tower
-    run's ``run.json``, the benchmarks' cache names hashed from them) stay what they were, and a
-    settings file may hold them at these values (:func:`~drystack.records.settings_from_json`)."""
+    each at the value that turned it off: the records written before (format 1) held them,
+    and a settings file may hold them at these values (:func:`~drystack.records.from_json`)."""
+
+    LIMITS = {
+        "unbounded": ("max_structure_shift_m", "max_structure_rotation_deg", "early_exit_factor")
+    }
+    """Fields that may be infinite (recorded as ``"inf"``; :func:`~drystack.records.from_json`)."""
 
     STEP_FIELDS = (
         "max_drop_steps",
@@ -103,7 +106,7 @@ class FeasibleConfig:
     <drystack.physics.PhysicsConfig.timestep_s>`, 1/240 s by default)."""
 
     def to_json(self) -> dict:
-        return {**asdict(self), **self.RETIRED}
+        return asdict(self)
 
     def at_rate(self, factor: float) -> FeasibleConfig:
         """These settings for an engine stepped ``factor`` times as often: every step count

@@ -3,10 +3,11 @@ them, :mod:`drystack.variants` names the sets that are used)."""
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 
 from drystack.feasible_config import FeasibleConfig, at_engine_rate
 from drystack.physics import PhysicsConfig
+from drystack.records import SETTINGS_FORMAT, to_record
 from drystack.stones import check_stone_order
 from drystack.support import SupportConfig
 
@@ -103,17 +104,6 @@ class PlannerConfig:
     """The settings retired in issue 43 (git tag ``lab-2026-12``), each at the value that
     turned it off: a settings file may hold any of them at that value
     (:func:`~drystack.records.settings_from_json`)."""
-    RETIRED_RECORDED = (
-        "bed_probes",
-        "bed_probe_reach_m",
-        "load_test_weights",
-        "load_test_s",
-        "load_test_offset",
-        "centre_on_bed",
-    )
-    """The retired settings every plan recorded: :meth:`to_json` still writes them, at their
-    values off, so that the record of the settings that remain (and the benchmarks' cache names
-    hashed from it) stays what it was."""
 
     def __post_init__(self):
         check_stone_order(self.stone_order)
@@ -137,28 +127,6 @@ class PlannerConfig:
         return at_engine_rate(self, hz)
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        # options added later and left off are not recorded, as before they existed, and the
-        # retired ones that every plan recorded are, at their values off: the settings' record
-        # (and the benchmarks' cache names hashed from it) stay those of plans made before
-        d |= {k: self.RETIRED[k] for k in self.RETIRED_RECORDED}
-        if d["shake_commit_m"] == 0:
-            for k in ("m", "hz", "s", "tolerance_m"):
-                del d[f"shake_commit_{k}"]
-        if d["stone_order"] == "random":
-            del d["stone_order"]
-        if not d["reseat"]:
-            del d["reseat"]
-        if d["max_empty_trials"] is None:
-            del d["max_empty_trials"]
-        if not d["header_courses"]:
-            del d["header_courses"]
-        if not d["commit_baseline"]:
-            del d["commit_baseline"]
-        d["physics"] = self.physics.to_json()
-        d["feasible"] = self.feasible.to_json()
-        if d["feasible"]["release_heights"] == "rays":
-            del d["feasible"]["release_heights"]
-        for k in ("screen_factor", "screen_gap_m", "screen_grid_m"):  # recorded only when on
-            del d["feasible"][k]
-        return d
+        """The settings as a plan records them: ``planner``, ``format`` and the fields that
+        differ from the defaults (:func:`~drystack.records.to_record`)."""
+        return {"planner": "greedy", "format": SETTINGS_FORMAT, **to_record(self)}

@@ -40,6 +40,51 @@ def _number(v: Any) -> float | None:
     return v if math.isfinite(v) else None
 
 
+SETTINGS_FORMAT = 2
+"""The version of the settings record a plan writes (its ``parameters.planner.format``): 2,
+only the fields that differ from the settings class's defaults (:func:`to_record`); a record
+without ``format`` (written before 2026-12-25) holds every field."""
+
+
+def to_record(config, base=None) -> dict:
+    """The fields of ``config`` (a frozen dataclass of settings) that differ from ``base``'s
+    (default: its class's defaults), as JSON values: a field that is itself settings by its own
+    fields that differ (left out where none do), a tuple as a list. Read back over the same
+    defaults by :func:`from_json`."""
+    if base is None:
+        base = type(config)()
+    out = {}
+    for f in fields(config):
+        value, default = getattr(config, f.name), getattr(base, f.name)
+        if is_dataclass(value) and type(value) is type(default):
+            nested = to_record(value, default)
+            if nested:
+                out[f.name] = nested
+        elif value != default or type(value) is not type(default):
+            out[f.name] = _json_value(value)
+    return out
+
+
+def check_format(value: Any, where: str) -> None:
+    """A settings record's ``format`` (None: written before formats, every field recorded)
+    that this drystack reads; a one-line error for another."""
+    if value is not None and (_integer(value) is None or not 1 <= value <= SETTINGS_FORMAT):
+        raise DrystackError(
+            f"{where}: {shown(value)} is not a settings format this drystack reads "
+            f"(1 to {SETTINGS_FORMAT}; a newer drystack wrote it?)"
+        )
+
+
+def _json_value(value: Any) -> Any:
+    if isinstance(value, float) and math.isinf(value):  # JSON has no infinity
+        return "inf" if value > 0 else "-inf"
+    if is_dataclass(value):
+        return {f.name: _json_value(getattr(value, f.name)) for f in fields(value)}
+    if isinstance(value, (tuple, list)):
+        return [_json_value(v) for v in value]
+    return value
+
+
 def config_from_record(cls, record: Any, where: str, **checks):
     """``cls``'s defaults with the fields ``record`` sets, read by :func:`from_json` (the one
     reader of recorded settings), ``checks`` (``positive``, ``non_negative``, ``choices``)
@@ -64,7 +109,8 @@ def from_json(
     record may set one field of it; a value is checked against its field's type (bool, int,
     float, str, ``X | None``, a tuple of those, a nested dataclass), a number must be finite,
     and the class's ``LIMITS`` and ``checks`` (by class: ``positive``, ``non_negative`` and
-    ``choices``) add limits.
+    ``choices``) add limits; a field its ``LIMITS`` name ``unbounded`` may be ``"inf"`` or
+    ``"-inf"``.
 
     A field the class has retired (its ``RETIRED``: name -> the value that turned it off, e.g.
     :attr:`drystack.planner.PlannerConfig.RETIRED`) is accepted at that value, as records
@@ -96,6 +142,9 @@ def from_json(
                     f"{RETIRED_TAG}); only {shown(retired[key])}, off, is read"
                 )
             raise DrystackError(f"{where}: unknown field {shown(key)}")
+        if key in limits.get("unbounded", ()) and _infinite(value) is not None:
+            changes[key] = _infinite(value)
+            continue
         changes[key] = _typed(hints[key], value, name, getattr(base, key), checks)
         _limit(key, changes[key], value, name, limits)
     try:
@@ -117,6 +166,14 @@ def _limits(cls, checks: Mapping[type, Mapping[str, Any]] | None) -> dict:
         else:
             own[kind] = (*own.get(kind, ()), *value)
     return own
+
+
+def _infinite(value: Any) -> float | None:
+    """An infinite value as a record holds it (``"inf"``, ``"-inf"``, or JSON's non-standard
+    ``Infinity``, which Python reads as a float), else None."""
+    if isinstance(value, float) and math.isinf(value):
+        return value
+    return {"inf": math.inf, "-inf": -math.inf}.get(value) if isinstance(value, str) else None
 
 
 def _same(value: Any, off: Any) -> bool:

@@ -17,7 +17,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -49,6 +49,7 @@ from drystack.policies import (
     RobustTowerFilter,
     TowerFilter,
 )
+from drystack.records import SETTINGS_FORMAT, to_record
 from drystack.stones import Stone, check_stone_order
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower
@@ -163,18 +164,9 @@ class TowerConfig:
         return at_engine_rate(self, hz)
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        # settings added after results/ was written are recorded only where they differ from
-        # the paper's, so that the committed run folders still resume
-        if d["stone_order"] == "random":
-            del d["stone_order"]
-        d["physics"] = self.physics.to_json()
-        d["feasible"] = self.feasible.to_json()
-        if d["verify_commit_s"] == 0.0:
-            del d["verify_commit_s"], d["verify_tolerance_m"]
-        if self.lookahead == LookaheadConfig():
-            del d["lookahead"]
-        return d
+        """The settings as a plan records them: ``planner``, ``format`` and the fields that
+        differ from the defaults (:func:`~drystack.records.to_record`)."""
+        return {"planner": "tower", "format": SETTINGS_FORMAT, **to_record(self)}
 
 
 METHOD_PLANNER: dict[str, dict] = {

@@ -446,17 +446,17 @@ def _comparable(settings: dict) -> dict:
     return json.loads(json.dumps(settings))  # tuples -> lists, as read back from the file
 
 
-def _later_defaults(recorded: dict, defaults: dict) -> dict:
-    """``recorded`` settings with the fields added since they were recorded filled in at their
-    defaults (nested), since a setting is added with the default that does what was done before
-    (e.g. ``feasible.release_heights``, ``rays``)."""
-    out = dict(recorded)
-    for key, value in defaults.items():
-        if key not in out:
-            out[key] = value
-        elif isinstance(out[key], dict) and isinstance(value, dict):
-            out[key] = _later_defaults(out[key], value)
-    return out
+def _expanded(record, cls) -> dict:
+    """A recorded planner's settings with every field, as a plan of ``cls`` reads them back
+    (:func:`~drystack.records.from_json` over the defaults): a record of the fields that
+    differ (format 2) and one of every field (older, the fields added since at their defaults,
+    the retired ones at their values off) compare equal where they plan the same."""
+    from dataclasses import asdict
+
+    from drystack.records import from_json
+
+    record = {k: v for k, v in record.items() if k not in ("planner", "format")}
+    return _comparable(asdict(from_json(cls, record, "run.json: planner")))
 
 
 def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.csv") -> None:
@@ -472,10 +472,12 @@ def check_run_folder(out: Path, experiment: Experiment, results: str = "towers.c
         except json.JSONDecodeError as e:
             raise DrystackError(f"{path}: not valid JSON ({e})") from None
         old.pop("drystack", None)
-        if isinstance(old.get("planner"), dict):
-            defaults = _comparable(type(experiment.config)().to_json())
-            old["planner"] = _later_defaults(old["planner"], defaults)
-        diff = sorted(k for k in set(old) | set(settings) if old.get(k) != settings.get(k))
+        now = settings
+        if isinstance(old.get("planner"), dict) and isinstance(settings.get("planner"), dict):
+            cls = type(experiment.config)
+            old["planner"] = _expanded(old["planner"], cls)
+            now = {**settings, "planner": _expanded(settings["planner"], cls)}
+        diff = sorted(k for k in set(old) | set(now) if old.get(k) != now.get(k))
         if diff == ["weighted_cost_weights"] and old[diff[0]] is None and results == "towers.csv":
             # a tower run recorded without weights takes them while none of its rows is the
             # weighted cost's: that method added to the run later

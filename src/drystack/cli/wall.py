@@ -96,12 +96,13 @@ def wall_settings(args):
             holds an unknown or ill-typed field (one line, naming the field).
     """
     from drystack.policies import WALL_POLICIES
-    from drystack.records import from_json, shown
+    from drystack.records import check_format, from_json, shown
     from drystack.targets import Wall
     from drystack.variants import DEFAULT_WALL_VARIANT, wall_variant
 
     record, where = ({}, "--config") if args.config is None else read_config(args.config)
     settings, wall_record, policy = dict(record), {}, "hierarchical"
+    check_format(settings.pop("format", None), f"{where}.format")
     planner = settings.pop("planner", None)
     if planner not in (None, "mason", "greedy"):
         raise DrystackError(f"{where}.planner: {shown(planner)} is not one of mason, greedy")

@@ -18,7 +18,7 @@ from drystack.geometry import Pose
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
 from drystack.policies import Candidate, PlacementContext, TowerFilter, WallFilter
-from drystack.records import from_json
+from drystack.records import check_format, from_json
 from drystack.support import SupportConfig
 from drystack.targets import PlacedStone, Tower, Wall
 
@@ -27,31 +27,44 @@ from drystack.targets import PlacedStone, Tower, Wall
 
 
 def _feasible_config(plan: Plan) -> FeasibleConfig:
-    """The plan's own feasible-test settings (``parameters.planner.feasible``), else the
-    defaults.
+    """The plan's own feasible-test settings (``parameters.planner.feasible``), else its
+    planner's defaults.
 
     Raises:
         DrystackError: the recorded settings name an unknown field or hold a value not of its
             field's type (one line, naming it).
     """
-    planner = plan.parameters.get("planner") if isinstance(plan.parameters, dict) else None
-    if not isinstance(planner, dict) or "feasible" not in planner:
-        return FeasibleConfig()
-    return from_json(FeasibleConfig, planner["feasible"], "parameters.planner.feasible")
+    return _recorded(plan, "feasible", FeasibleConfig)
 
 
 def _support_config(plan: Plan) -> SupportConfig:
-    """The plan's own support-polygon settings (``parameters.planner.support``), else the
-    defaults.
+    """The plan's own support-polygon settings (``parameters.planner.support``), else its
+    planner's defaults.
 
     Raises:
         DrystackError: the recorded settings name an unknown field, a method or surface
             drystack does not have, or a value not of its field's type (one line, naming it).
     """
+    return _recorded(plan, "support", SupportConfig)
+
+
+def _recorded(plan: Plan, key: str, cls):
+    """The settings ``parameters.planner.<key>`` of ``plan``, read over its planner's defaults
+    for them: a record of :data:`~drystack.records.SETTINGS_FORMAT` 2 holds only the fields that
+    differ from those (the greedy planner's or the towers'); an older one holds every field,
+    read over ``cls``'s."""
+    from drystack.planner_config import PlannerConfig
+    from drystack.towers import TowerConfig
+
     planner = plan.parameters.get("planner") if isinstance(plan.parameters, dict) else None
-    if not isinstance(planner, dict) or "support" not in planner:
-        return SupportConfig()
-    return from_json(SupportConfig, planner["support"], "parameters.planner.support")
+    if not isinstance(planner, dict):
+        return cls()
+    check_format(planner.get("format"), "parameters.planner.format")
+    owner = {"greedy": PlannerConfig, "tower": TowerConfig}.get(planner.get("planner"))
+    base = getattr(owner(), key) if planner.get("format") and owner is not None else cls()
+    if key not in planner:
+        return base
+    return from_json(base, planner[key], f"parameters.planner.{key}")
 
 
 def target_of(plan: Plan) -> Wall | Tower | None:

@@ -28,7 +28,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field, replace
+from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -46,6 +46,7 @@ from drystack.feasible import (
 )
 from drystack.physics import PhysicsConfig, World
 from drystack.plan import Plan, Step
+from drystack.records import SETTINGS_FORMAT, to_record
 from drystack.stones import Stone
 from drystack.targets import PlacedStone, Wall
 from drystack.verify import verify
@@ -132,9 +133,9 @@ class MasonConfig:
     """Most a stone may move in that stand, m."""
 
     def to_json(self) -> dict:
-        d = asdict(self)
-        d["physics"] = self.physics.to_json()
-        return {"planner": "mason", **d}
+        """The settings as a plan records them: ``planner``, ``format`` and the fields that
+        differ from the defaults (:func:`~drystack.records.to_record`)."""
+        return {"planner": "mason", "format": SETTINGS_FORMAT, **to_record(self)}
 
     def at_rate(self, hz: float) -> MasonConfig:
         """These settings with the engine stepped at ``hz`` a second, the settle test's step
