@@ -247,3 +247,24 @@ def test_a_stone_is_released_over_the_middle_of_the_stones_below():
         # over both, 3 cm on the first and 2 cm on the second: weighted by what lies under
         middle = (0.03 * 0.004 + 0.02 * -0.02) / 0.05
         assert planner._bed_middle(0.07, 0.12) == pytest.approx(middle)
+
+
+def test_a_placement_where_no_stone_stands_is_tried_again_farther_in():
+    from drystack.walls.mason import MasonConfig, MasonPlanner
+
+    class Recorder(MasonPlanner):
+        def _place(self, course, role, start, end, side, further=0.0):
+            self.tries.append((side, further))
+            return None if not further else (start + further, start + further + 0.05)
+
+    stones = [box(0.1, 0.05, 0.03, f"b{i}") for i in range(8)]
+    planner = Recorder(stones, Wall(courses=2), MasonConfig(), seed=0)
+    planner.tries = []
+    got = planner._place_twice(0, "corner", 0.0, 0.32, "left")
+    assert planner.tries == [("left", 0.0), ("left", MasonConfig().second_try_m)]
+    assert got == pytest.approx((0.015, 0.065))
+    once = Recorder(stones, Wall(courses=2), MasonConfig(second_try_m=0.0), seed=0)
+    once.tries = []
+    assert once._place_twice(0, "corner", 0.0, 0.32, "left") is None and once.tries == [
+        ("left", 0.0)
+    ]

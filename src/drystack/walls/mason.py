@@ -37,19 +37,17 @@ from drystack import __version__
 from drystack.commit import Check, CommitContext, first_failure, mason_checks
 from drystack.errors import DrystackError
 from drystack.feasible import (
-    FeasibleConfig,
     FeasiblePose,
     HullTops,
-    at_engine_rate,
     evaluate_starts,
     release_pose,
 )
-from drystack.physics import PhysicsConfig, World
+from drystack.physics import World
 from drystack.plan import Plan, Step
-from drystack.records import SETTINGS_FORMAT, to_record
 from drystack.stones import Stone
 from drystack.targets import PlacedStone, Wall
 from drystack.verify import verify
+from drystack.walls.config import MasonConfig
 from drystack.walls.layout import Bed, Lay, LayoutConfig, graded, joint_miss, layout, lays
 from drystack.walls.quality import COMPLETE_STONES, openings
 
@@ -58,89 +56,6 @@ if TYPE_CHECKING:
     from drystack.walls.layout import Layout
 
 Progress = Callable[[int, int, str], None]
-
-SETTLE = FeasibleConfig(
-    dynamics="local",
-    clearance_m=0.002,
-    accept_distance_m=0.04,
-    accept_angle_deg=35.0,
-    hold_steps=60,
-    early_exit_factor=2.0,
-)
-"""Algorithm 1's test for a stone released just over its bed: it must come to rest within
-40 mm and 35 deg of where it was released."""
-
-
-@dataclass(frozen=True)
-class MasonConfig:
-    """The mason planner's settings (lengths in m, times in s, angles in deg)."""
-
-    physics: PhysicsConfig = field(default_factory=PhysicsConfig)
-    """The engine's settings."""
-    layout: LayoutConfig = field(default_factory=LayoutConfig)
-    """Costs and limits of a course's layout."""
-    settle: FeasibleConfig = SETTLE
-    """Algorithm 1's test for a stone released just over its bed (:data:`SETTLE`)."""
-    choices: int = 6
-    """Layouts per placement whose first stone is released (each with other stones)."""
-    max_course_stones: int = 5
-    """Most stones a course is rationed (fewer when the pile runs short)."""
-    shifts_m: tuple[float, ...] = (0.0, 0.004, 0.008)
-    """Offsets along the wall of a middle stone's releases from its joint, m."""
-    insets_m: tuple[float, ...] = (0.0, 0.005, 0.01)
-    """Offsets inward of a corner stone's releases from the wall's end, m."""
-    sways_m: tuple[float, ...] = (0.0, -0.004, 0.004)
-    """Offsets across the wall of every release, m."""
-    flat_weight_m: float = 0.05
-    """A pose's score per radian its top tilts from level, m."""
-    slope_weight_m: float = 0.02
-    """A pose's score per unit of slope of the faces it bears on, m."""
-    min_top_flat: float = 0.2
-    """Share of flat top a stone needs below the top course (:attr:`Lay.top_flat`)."""
-    bed_middle_max_m: float = 0.01
-    """Farthest a stone is released off the wall's middle line to sit over the stones below, m."""
-    stand_s: float = 1.5
-    """How long the wall must stand (near stones dynamic) to commit a stone, s."""
-    stand_tolerance_m: float = 0.003
-    """Most a stone may move in that stand, m."""
-    tilt_deg: float = 1.5
-    """Tilt toward either face the wall must survive to commit, deg (0: off)."""
-    tilt_s: float = 0.5
-    """How long each tilt is held, s."""
-    tilt_tolerance_m: float = 0.003
-    """Most a stone may move under the tilt, m."""
-    reach_m: float = 0.15
-    """Stones within this of the new one along the wall are dynamic in stand and tilt, m."""
-    shake_m: float = 0.002
-    """Amplitude of the shake the plan so far, rebuilt, must survive to commit, m."""
-    shake_hz: float = 2.0
-    """Frequency of that shake, Hz."""
-    shake_s: float = 5.0
-    """Duration of that shake, s."""
-    shake_tolerance_m: float = 0.005
-    """Most a stone may move in that shake, m."""
-    grade_cost_m: float = 0.006
-    """Cost per course of laying a stone graded for a higher course (a third: lower), m."""
-    course_retries: int = 2
-    """Times a short course is laid again, with random costs."""
-    retry_bias_m: float = 0.006
-    """S.d. of a retry's random cost per stone, m."""
-    max_opening_m: float = 0.03
-    """Widest opening a complete course may leave, m."""
-    verify_s: float = 5.0
-    """How long the finished plan, rebuilt, must stand; it is trimmed until it does, s."""
-    verify_tolerance_m: float = 0.01
-    """Most a stone may move in that stand, m."""
-
-    def to_json(self) -> dict:
-        """The settings as a plan records them: ``planner``, ``format`` and the fields that
-        differ from the defaults (:func:`~drystack.records.to_record`)."""
-        return {"planner": "mason", "format": SETTINGS_FORMAT, **to_record(self)}
-
-    def at_rate(self, hz: float) -> MasonConfig:
-        """These settings with the engine stepped at ``hz`` a second, the settle test's step
-        counts scaled so that each lasts as long (:func:`~drystack.feasible.at_engine_rate`)."""
-        return at_engine_rate(self, hz, "settle")
 
 
 @dataclass
@@ -401,12 +316,12 @@ class MasonPlanner:
         )
         self.course_now = course
         self._report(f"course {course + 1}: left corner")
-        left = self._place(course, "corner", wall.x0_m, wall.x1_m, "left")
+        left = self._place_twice(course, "corner", wall.x0_m, wall.x1_m, "left")
         if left is None:
             self.notes[course].append(f"course {course + 1}: no corner stone stays at the left end")
             return
         self._report(f"course {course + 1}: right corner")
-        right = self._place(course, "corner", left[1], wall.x1_m, "right")
+        right = self._place_twice(course, "corner", left[1], wall.x1_m, "right")
         if right is None:
             self.notes[course].append(
                 f"course {course + 1}: no corner stone stays at the right end"
@@ -415,7 +330,7 @@ class MasonPlanner:
         start, end = left[1], right[0]
         while end - start > self._shortest():
             self._report(f"course {course + 1}: middle")
-            placed = self._place(course, "middle", start, end, "gap")
+            placed = self._place_twice(course, "middle", start, end, "gap")
             if placed is None:
                 break
             start = placed[1]
@@ -508,12 +423,24 @@ class MasonPlanner:
             used.add(pick.lay.stone.id)
         return out
 
-    def _place(
+    def _place_twice(
         self, course: int, role: str, start: float, end: float, side: str
+    ) -> tuple[float, float] | None:
+        """:meth:`_place`, and where no stone stays and stands, once more ``second_try_m``
+        farther in from the wall's end or the neighbour (a mason sets a stone a little in
+        rather than leave the course short)."""
+        placed = self._place(course, role, start, end, side)
+        if placed is None and self.config.second_try_m > 0:
+            placed = self._place(course, role, start, end, side, self.config.second_try_m)
+        return placed
+
+    def _place(
+        self, course: int, role: str, start: float, end: float, side: str, further: float = 0.0
     ) -> tuple[float, float] | None:
         """Lay one stone between ``start`` and ``end`` along the wall (``side``: ``left``
         corner at ``start``, ``right`` corner at ``end``, or the next stone of the ``gap``
-        from ``start``); its extent along the wall, or None where none stays and stands."""
+        from ``start``; ``further``: released that much farther in, m); its extent along the
+        wall, or None where none stays and stands."""
         record = Placement(course, role)
         self.placements.append(record)
         layouts = self._layouts(start, end, side)
@@ -527,16 +454,16 @@ class MasonPlanner:
             slot = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
             lay = slot.lay
             if side == "left":
-                x = wall.x0_m - lay.x_lo_m
+                x = wall.x0_m - lay.x_lo_m + further
                 shifts = list(self.config.insets_m)
             elif side == "right":
-                x = wall.x1_m - lay.x_hi_m
+                x = wall.x1_m - lay.x_hi_m - further
                 shifts = [-s for s in self.config.insets_m]
             elif len(lay_out.slots) == 1:  # the stone that closes the course: centred
                 x = 0.5 * (start + end) - 0.5 * (lay.x_lo_m + lay.x_hi_m)
-                shifts = [0.0, -0.002, 0.002]
+                shifts = [0.0, -0.002, 0.002] if not further else [-0.006, 0.006]
             else:
-                x = start + cfg.joint_m - lay.x_lo_m
+                x = start + cfg.joint_m - lay.x_lo_m + further
                 shifts = list(self.config.shifts_m)
             candidates += self._release(lay, [x + s for s in shifts], course, side, end, record)
         candidates.sort(key=lambda c: c.score)
