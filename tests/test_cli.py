@@ -120,10 +120,14 @@ def test_wall_command_writes_plan_picture_and_glb_and_verify_passes(tmp_path, ca
     assert planner["tilt_test_deg"] == 2 and planner["max_commits"] == 4
     assert planner["plan_drift_m"] == 0.004 and planner["max_trials"] == 2
     assert planner["feasible"]["orientations_per_position"] == 2
-    assert planner["feasible"]["sampler"] == "flat"  # left out: the variant's
+    # left out: the variant's (flat), which a plan does not record (format 2)
+    from drystack.planner import PlannerConfig
+
+    assert "sampler" not in planner["feasible"] and PlannerConfig().feasible.sampler == "flat"
     assert written["target"]["corner_offset_m"] == 0.01 and written["target"]["joint_m"] == 0.003
     assert written["target"]["length_m"] == 0.2  # --length over the file's wall
-    assert planner["support"]["method"] == "geometric"  # the default (the paper's: contacts)
+    assert "support" not in planner  # the default, geometric (the paper's: contacts)
+    assert PlannerConfig().support.method == "geometric"
     assert (out / "wall.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
     assert (out / "wall.glb").read_bytes()[:4] == b"glTF"
     assert "course" in capsys.readouterr().out

@@ -349,7 +349,7 @@ def test_the_shake_check_keeps_a_post_that_a_mild_shake_leaves_and_not_under_a_s
         kept[mm] = check.holds(planner._plan_so_far(post, upright, 0), config.physics)
     assert kept == {2: True, 20: False}
     on = PlannerConfig(shake_commit_m=0.002).to_json()
-    assert on["shake_commit_m"] == 0.002 and on["shake_commit_hz"] == 2.0
+    assert on["shake_commit_m"] == 0.002 and "shake_commit_hz" not in on  # at its default
     assert not any(k.startswith("shake_commit") for k in PlannerConfig().to_json())
 
 
