@@ -250,21 +250,32 @@ def test_a_stone_is_released_over_the_middle_of_the_stones_below():
 
 
 def test_a_placement_where_no_stone_stands_is_tried_again_farther_in():
+    """Where no release of a placement stays, the same layout's stone is released once more,
+    every release ``second_try_m`` farther in from the wall's end; one placement is recorded,
+    and its layouts are searched once."""
+    from drystack.walls.layout import Layout, Slot
     from drystack.walls.mason import MasonConfig, MasonPlanner
 
     class Recorder(MasonPlanner):
-        def _place(self, course, role, start, end, side, further=0.0):
-            self.tries.append((side, further))
-            return None if not further else (start + further, start + further + 0.05)
+        def _layouts(self, start, end, side):
+            self.searched += 1
+            lay = lays(self.stones[0])[0]
+            slots = (Slot(lay, 0.0, 0.1, 0.0), Slot(lay, 0.102, 0.202, 0.0))
+            return [Layout(slots, start, end, 0.0, 0.0)]
+
+        def _release(self, lay, xs, course, side, end, record):
+            self.released.append(list(xs))
+            return []  # nothing stays
 
     stones = [box(0.1, 0.05, 0.03, f"b{i}") for i in range(8)]
-    planner = Recorder(stones, Wall(courses=2), MasonConfig(), seed=0)
-    planner.tries = []
-    got = planner._place_twice(0, "corner", 0.0, 0.32, "left")
-    assert planner.tries == [("left", 0.0), ("left", MasonConfig().second_try_m)]
-    assert got == pytest.approx((0.015, 0.065))
-    once = Recorder(stones, Wall(courses=2), MasonConfig(second_try_m=0.0), seed=0)
-    once.tries = []
-    assert once._place_twice(0, "corner", 0.0, 0.32, "left") is None and once.tries == [
-        ("left", 0.0)
-    ]
+    for second, releases in ((MasonConfig().second_try_m, 2), (0.0, 1)):
+        planner = Recorder(stones, Wall(courses=2), MasonConfig(second_try_m=second), seed=0)
+        planner.placements, planner.released, planner.searched = [], [], 0
+        assert planner._place(0, "corner", 0.0, 0.32, "left") is None
+        assert len(planner.released) == releases and planner.searched == 1
+        assert len(planner.placements) == 1
+        lay = lays(stones[0])[0]
+        first = [-lay.x_lo_m + inset for inset in MasonConfig().insets_m]
+        assert planner.released[0] == pytest.approx(first)
+        if releases == 2:
+            assert planner.released[1] == pytest.approx([x + second for x in first])

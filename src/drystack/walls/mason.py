@@ -316,12 +316,12 @@ class MasonPlanner:
         )
         self.course_now = course
         self._report(f"course {course + 1}: left corner")
-        left = self._place_twice(course, "corner", wall.x0_m, wall.x1_m, "left")
+        left = self._place(course, "corner", wall.x0_m, wall.x1_m, "left")
         if left is None:
             self.notes[course].append(f"course {course + 1}: no corner stone stays at the left end")
             return
         self._report(f"course {course + 1}: right corner")
-        right = self._place_twice(course, "corner", left[1], wall.x1_m, "right")
+        right = self._place(course, "corner", left[1], wall.x1_m, "right")
         if right is None:
             self.notes[course].append(
                 f"course {course + 1}: no corner stone stays at the right end"
@@ -330,7 +330,7 @@ class MasonPlanner:
         start, end = left[1], right[0]
         while end - start > self._shortest():
             self._report(f"course {course + 1}: middle")
-            placed = self._place_twice(course, "middle", start, end, "gap")
+            placed = self._place(course, "middle", start, end, "gap")
             if placed is None:
                 break
             start = placed[1]
@@ -423,32 +423,41 @@ class MasonPlanner:
             used.add(pick.lay.stone.id)
         return out
 
-    def _place_twice(
-        self, course: int, role: str, start: float, end: float, side: str
-    ) -> tuple[float, float] | None:
-        """:meth:`_place`, and where no stone stays and stands, once more ``second_try_m``
-        farther in from the wall's end or the neighbour (a mason sets a stone a little in
-        rather than leave the course short)."""
-        placed = self._place(course, role, start, end, side)
-        if placed is None and self.config.second_try_m > 0:
-            placed = self._place(course, role, start, end, side, self.config.second_try_m)
-        return placed
-
     def _place(
-        self, course: int, role: str, start: float, end: float, side: str, further: float = 0.0
+        self, course: int, role: str, start: float, end: float, side: str
     ) -> tuple[float, float] | None:
         """Lay one stone between ``start`` and ``end`` along the wall (``side``: ``left``
         corner at ``start``, ``right`` corner at ``end``, or the next stone of the ``gap``
-        from ``start``; ``further``: released that much farther in, m); its extent along the
-        wall, or None where none stays and stands."""
+        from ``start``); its extent along the wall, or None where none stays and stands. Where
+        no stone of the first releases stays and stands, the same layouts' stones are released
+        once more ``second_try_m`` farther in from the wall's end or the neighbour (a mason sets
+        a stone a little in rather than leave the course short)."""
         record = Placement(course, role)
         self.placements.append(record)
         layouts = self._layouts(start, end, side)
         record.layouts = len(layouts)
-        if not layouts:
-            return None
+        tries = [0.0] + ([self.config.second_try_m] if self.config.second_try_m > 0 else [])
+        for further in tries if layouts else []:
+            placed = self._try(layouts, course, role, start, end, side, further, record)
+            if placed is not None:
+                return placed
+        return None
+
+    def _try(
+        self,
+        layouts: list[Layout],
+        course: int,
+        role: str,
+        start: float,
+        end: float,
+        side: str,
+        further: float,
+        record: Placement,
+    ) -> tuple[float, float] | None:
+        """Release the first stone of each of ``layouts`` (``further`` m farther in; the stone
+        that closes the course: 6 mm either way of the gap's middle) and commit the best pose
+        that stands; its extent along the wall, or None."""
         wall, cfg = self.wall, self.layout_config
-        # the first stone of each of the best layouts: the best pose that stands is kept
         candidates: list[_Candidate] = []
         for lay_out in layouts:
             slot = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
