@@ -42,6 +42,7 @@ def seeds_of(spec: str) -> list[int]:
 
 PLANNER_SOURCES = (
     "walls/*.py",
+    "commit.py",
     "planner.py",
     "planner_config.py",
     "wall_courses.py",

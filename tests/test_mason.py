@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 
 import numpy as np
 import pytest
@@ -279,3 +280,52 @@ def test_a_placement_where_no_stone_stands_is_tried_again_farther_in():
         assert planner.released[0] == pytest.approx(first)
         if releases == 2:
             assert planner.released[1] == pytest.approx([x + second for x in first])
+
+
+@dataclass(frozen=True)
+class _NoMiddle:
+    """A commit check that refuses every stone whose CoM lies in the wall's middle third."""
+
+    name: str = "middle"
+
+    def failure(self, context) -> str | None:
+        x = context.world.pose(context.body).p[0]
+        return self.name if 0.07 < x < 0.13 else None
+
+
+def test_a_course_laid_again_asks_the_engine_nothing_twice_and_plans_the_same(monkeypatch):
+    """A course left short is laid again from the same structure: its releases and commit
+    checks there are answered from what the engine said the first time, and the plan is the
+    one the engine, asked every time, gives."""
+    from drystack.walls import mason
+
+    class Forget(dict):
+        def __setitem__(self, key, value):
+            pass
+
+    class Forgetful(mason.MasonPlanner):
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self._runs, self._failures = Forget(), Forget()
+
+    sent: list = []
+    real = mason.evaluate_starts
+
+    def counted(world, stone, starts, *args, **kwargs):
+        sent.append((world.snapshot(), tuple(starts)))
+        return real(world, stone, starts, *args, **kwargs)
+
+    monkeypatch.setattr(mason, "evaluate_starts", counted)
+    stones = [box(0.05 + 0.01 * (i % 4), 0.05, 0.03 + 0.002 * i, f"b{i}") for i in range(10)]
+    wall = Wall(length_m=0.2, courses=2)
+    config = mason.MasonConfig(choices=2)
+    asked, plans = [], []
+    for cls in (mason.MasonPlanner, Forgetful):
+        sent.clear()
+        plans.append(cls(stones, wall, config, seed=1, checks=[_NoMiddle()]).plan())
+        asked.append(list(sent))
+    assert plans[0].metrics["course_retries"], "the courses are short and laid again"
+    assert len(set(asked[0])) == len(asked[0]), "nothing asked twice"
+    assert len(asked[1]) > len(asked[0]), "asked every time, the engine is asked again"
+    assert [s.to_json() for s in plans[0].steps] == [s.to_json() for s in plans[1].steps]
+    assert plans[0].steps, "the corners are laid"

@@ -38,11 +38,12 @@ from drystack.commit import Check, CommitContext, first_failure, mason_checks
 from drystack.errors import DrystackError
 from drystack.feasible import (
     FeasiblePose,
+    FeasibleRun,
     HullTops,
     evaluate_starts,
     release_pose,
 )
-from drystack.physics import World
+from drystack.physics import Snapshot, World
 from drystack.plan import Plan, Step
 from drystack.stones import Stone
 from drystack.targets import PlacedStone, Wall
@@ -119,6 +120,11 @@ class MasonPlanner:
         self.progress = progress
         self.pool = pool
         self.checks = mason_checks(config) if checks is None else list(checks)
+        # What a release or a commit check found, by the world's state it started from: a
+        # course laid again meets the same structure where it began, and the engine answers
+        # alike from a like state (World.refresh), so it is not asked twice.
+        self._runs: dict[tuple, FeasibleRun] = {}
+        self._failures: dict[Snapshot, str | None] = {}
         self.max_width_m = wall.thickness_m + 2 * wall.overhang_m
         self.layout_config = replace(config.layout, max_width_m=self.max_width_m)
 
@@ -513,7 +519,11 @@ class MasonPlanner:
             for x, middle in zip(xs, middles, strict=True)
             for y in self.config.sways_m
         ]
-        run = evaluate_starts(world, stone, starts, self.config.settle, pool=self.pool)
+        key = (world.snapshot(), tuple(starts))
+        run = self._runs.get(key)
+        if run is None:
+            run = evaluate_starts(world, stone, starts, self.config.settle, pool=self.pool)
+            self._runs[key] = run
         record.released += len(starts)
         record.stayed += len(run.poses)
         hull = np.vstack(stone.parts)
@@ -621,7 +631,11 @@ class MasonPlanner:
             plan=lambda: self._plan_with(step),
             placed=self.placed,
         )
-        failure = first_failure(self.checks, context)
+        state = world.snapshot()
+        if state in self._failures:
+            failure = self._failures[state]
+        else:
+            failure = self._failures[state] = first_failure(self.checks, context)
         if failure is not None:
             world.park(body)
             return failure
