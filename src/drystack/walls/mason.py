@@ -121,8 +121,8 @@ class MasonPlanner:
         self.pool = pool
         self.checks = mason_checks(config) if checks is None else list(checks)
         # What a release or a commit check found, by the world's state it started from: a
-        # course laid again meets the same structure where it began, and the engine answers
-        # alike from a like state (World.refresh), so it is not asked twice.
+        # course laid again meets the same structures as it did before, and the engine answers
+        # alike from a like state (World.refresh), so it is not asked twice (kept per course).
         self._runs: dict[tuple, FeasibleRun] = {}
         self._failures: dict[Snapshot, str | None] = {}
         self.max_width_m = wall.thickness_m + 2 * wall.overhang_m
@@ -245,6 +245,8 @@ class MasonPlanner:
         while it is short; leaves the best attempt in place and says whether it is complete."""
         cfg = self.config
         start = self._save()
+        self._runs.clear()  # what another course met does not come again
+        self._failures.clear()
         best: tuple[tuple, _Saved] | None = None
         latest = True
         for attempt in range(cfg.course_retries + 1):
