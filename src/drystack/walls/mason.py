@@ -18,7 +18,8 @@ placement:
 - a pose is committed only if the wall so far then stands with its stones dynamic, tilted
   toward either face, and, rebuilt from the plan alone (as ``drystack verify`` rebuilds it),
   survives the shake a finished wall is judged by;
-- a course left short is laid again; the finished plan is trimmed until it verifies.
+- a course left short is laid again (the engine is not asked again what it answered on the
+  same structure); the finished plan is trimmed until it verifies.
 
 Placed stones are never stepped between placements (candidates settle in runs restored after
 each, commits are checked in copies), so the planning world always holds the plan's poses. ``docs/walls.md`` says what each of these bought.
