@@ -264,7 +264,7 @@ def test_a_placement_where_no_stone_stands_is_tried_again_farther_in():
             slots = (Slot(lay, 0.0, 0.1, 0.0), Slot(lay, 0.102, 0.202, 0.0))
             return [Layout(slots, start, end, 0.0, 0.0)]
 
-        def _release(self, lay, xs, course, side, end, record):
+        def _release(self, lay, xs, course, side, start, end, record):
             self.released.append(list(xs))
             return []  # nothing stays
 
@@ -329,3 +329,32 @@ def test_a_course_laid_again_asks_the_engine_nothing_twice_and_plans_the_same(mo
     assert len(asked[1]) > len(asked[0]), "asked every time, the engine is asked again"
     assert [s.to_json() for s in plans[0].steps] == [s.to_json() for s in plans[1].steps]
     assert plans[0].steps, "the corners are laid"
+
+
+@dataclass(frozen=True)
+class _NoLeftEnd:
+    """A commit check that refuses every stone whose CoM lies within 60 mm of the wall's left
+    end."""
+
+    name: str = "left end"
+
+    def failure(self, context) -> str | None:
+        return self.name if context.world.pose(context.body).p[0] < 0.06 else None
+
+
+def test_a_course_whose_left_corner_does_not_stand_is_laid_from_its_right_end():
+    """Where no corner stone stands at the left end, the course is laid from the right corner
+    back toward the left end, each stone against its right-hand neighbour, and the shortfall
+    names the left end."""
+    from drystack.walls.mason import MasonConfig, MasonPlanner
+
+    stones = [box(0.05 + 0.004 * (i % 3), 0.05, 0.03, f"b{i}") for i in range(8)]
+    wall = Wall(length_m=0.2, courses=1)
+    plan = MasonPlanner(stones, wall, MasonConfig(choices=2), seed=1, checks=[_NoLeftEnd()]).plan()
+    roles = [s.role for s in plan.steps]
+    spans = [s.features["x_range_m"] for s in plan.steps]
+    assert roles[0] == "corner" and len(roles) >= 2, "the right corner and a stone beside it"
+    assert spans[0][1] > wall.x1_m - 0.02, "the first stone is the right corner"
+    for right, left in zip(spans, spans[1:]):
+        assert left[1] <= right[0], "each stone lies left of the one before"
+    assert any("left end" in m for m in plan.metrics["shortfalls"])

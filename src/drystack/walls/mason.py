@@ -2,7 +2,7 @@
 several, every commit checked as the finished wall will be.
 
 Algorithm 2's order stays (course by course, the two corner stones first, then the middle from
-one end until the course closes), and Algorithm 1 still decides where a stone comes to rest
+one end until the course closes; from the right end back where no left corner stands), and Algorithm 1 still decides where a stone comes to rest
 (released in PyBullet and kept only where it stays). What differs from the paper's greedy
 placement:
 
@@ -328,21 +328,28 @@ class MasonPlanner:
         left = self._place(course, "corner", wall.x0_m, wall.x1_m, "left")
         if left is None:
             self.notes[course].append(f"course {course + 1}: no corner stone stays at the left end")
-            return
         self._report(f"course {course + 1}: right corner")
-        right = self._place(course, "corner", left[1], wall.x1_m, "right")
+        reach = wall.x0_m - cfg.joint_m if left is None else left[1]
+        right = self._place(course, "corner", reach, wall.x1_m, "right")
         if right is None:
             self.notes[course].append(
                 f"course {course + 1}: no corner stone stays at the right end"
             )
+            if left is None:
+                return
             right = (wall.x1_m + cfg.joint_m, wall.x1_m + cfg.joint_m)
-        start, end = left[1], right[0]
+        # from the left corner toward the right; without one, from the right corner back
+        side = "gap" if left is not None else "back"
+        start, end = reach, right[0]
         while end - start > self._shortest():
             self._report(f"course {course + 1}: middle")
-            placed = self._place(course, "middle", start, end, "gap")
+            placed = self._place(course, "middle", start, end, side)
             if placed is None:
                 break
-            start = placed[1]
+            if side == "gap":
+                start = placed[1]
+            else:
+                end = placed[0]
         stones = [p for p in self.placed.values() if p.course == course]
         widest = max(openings(wall, stones))
         if widest > self.config.max_opening_m:
@@ -403,7 +410,8 @@ class MasonPlanner:
 
     def _layouts(self, start: float, end: float, side: str) -> list[Layout]:
         """Layouts from ``start`` to ``end`` whose ``side`` stone (``left``: the first,
-        ``right``: the last, ``gap``: the first) differs, best first, up to ``choices``."""
+        ``right``: the last, ``gap``: the first, ``back``: the last) differs, best first, up
+        to ``choices``."""
         cfg = self._budget()
         items = self._items()
         at_wall_start = side == "left"
@@ -427,7 +435,7 @@ class MasonPlanner:
             )
             if not lay_out.slots:
                 break
-            pick = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
+            pick = lay_out.slots[-1] if side in ("right", "back") else lay_out.slots[0]
             out.append(lay_out)
             used.add(pick.lay.stone.id)
         return out
@@ -437,7 +445,7 @@ class MasonPlanner:
     ) -> tuple[float, float] | None:
         """Lay one stone between ``start`` and ``end`` along the wall (``side``: ``left``
         corner at ``start``, ``right`` corner at ``end``, or the next stone of the ``gap``
-        from ``start``); its extent along the wall, or None where none stays and stands. Where
+        from ``start``, or laid ``back`` from ``end``); its extent along the wall, or None where none stays and stands. Where
         no stone of the first releases stays and stands, the same layouts' stones are released
         once more ``second_try_m`` farther in from the wall's end or the neighbour (a mason sets
         a stone a little in rather than leave the course short)."""
@@ -469,7 +477,7 @@ class MasonPlanner:
         wall, cfg = self.wall, self.layout_config
         candidates: list[_Candidate] = []
         for lay_out in layouts:
-            slot = lay_out.slots[-1] if side == "right" else lay_out.slots[0]
+            slot = lay_out.slots[-1] if side in ("right", "back") else lay_out.slots[0]
             lay = slot.lay
             if side == "left":
                 x = wall.x0_m - lay.x_lo_m + further
@@ -480,10 +488,14 @@ class MasonPlanner:
             elif len(lay_out.slots) == 1:  # the stone that closes the course: centred
                 x = 0.5 * (start + end) - 0.5 * (lay.x_lo_m + lay.x_hi_m)
                 shifts = [0.0, -0.002, 0.002] if not further else [-0.006, 0.006]
+            elif side == "back":
+                x = end - cfg.joint_m - lay.x_hi_m - further
+                shifts = [-s for s in self.config.shifts_m]
             else:
                 x = start + cfg.joint_m - lay.x_lo_m + further
                 shifts = list(self.config.shifts_m)
-            candidates += self._release(lay, [x + s for s in shifts], course, side, end, record)
+            xs = [x + s for s in shifts]
+            candidates += self._release(lay, xs, course, side, start, end, record)
         candidates.sort(key=lambda c: c.score)
         for cand in candidates:
             failure = self._commit(cand, course, role, record)
@@ -498,6 +510,7 @@ class MasonPlanner:
         xs: list[float],
         course: int,
         side: str,
+        start: float,
         end: float,
         record: Placement,
     ) -> list[_Candidate]:
@@ -543,8 +556,9 @@ class MasonPlanner:
                 + self.config.slope_weight_m * _bearing_slope(fp)
             )
             if side == "left" or side == "gap":
-                rest = self._rest_cost(hi, end, side)
-                score += rest
+                score += self._rest_cost(hi, end, side)
+            elif side == "back":
+                score += self._rest_cost(start, lo, side)
             else:
                 score += float(
                     joint_miss(np.array([lo]), self.joints_below, self.layout_config.bond_m)[0]
@@ -577,11 +591,13 @@ class MasonPlanner:
 
     def _rest_cost(self, reach: float, end: float, side: str) -> float:
         """What laying the rest of the course from ``reach`` to ``end`` costs (its layout's),
-        the joint at ``reach`` against the joints below included."""
+        the new stone's joint (at ``reach``; laid ``back``, at ``end``) against the joints
+        below included."""
         cfg = replace(self._budget(), max_stones=max(1, self._budget().max_stones - 1))
         if end - reach <= cfg.close_under_m + cfg.joint_m:
             return 0.0
-        joint = float(joint_miss(np.array([reach]), self.joints_below, cfg.bond_m)[0])
+        at = end if side == "back" else reach
+        joint = float(joint_miss(np.array([at]), self.joints_below, cfg.bond_m)[0])
         close = cfg if side == "left" else replace(cfg, close_over_m=0.0)
         stop = end if side == "left" else end - cfg.joint_m
         rest = layout(
