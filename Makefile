@@ -5,7 +5,7 @@ VENV := .venv
 BIN := $(VENV)/bin
 STAMP := $(VENV)/.drystack-installed
 DEMO_OUT ?= out/demo
-DEMO_SEED ?= 3
+DEMO_SEED ?= 2
 DEMO_WORKERS ?= 2
 
 .PHONY: setup demo test test-all lint bench clean

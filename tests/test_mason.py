@@ -358,3 +358,31 @@ def test_a_course_whose_left_corner_does_not_stand_is_laid_from_its_right_end():
     for right, left in zip(spans, spans[1:]):
         assert left[1] <= right[0], "each stone lies left of the one before"
     assert any("left end" in m for m in plan.metrics["shortfalls"])
+
+
+@dataclass(frozen=True)
+class _NoLeftMiddle:
+    """A commit check that refuses every stone whose CoM lies 60-125 mm along the wall."""
+
+    name: str = "left middle"
+
+    def failure(self, context) -> str | None:
+        return self.name if 0.06 < context.world.pose(context.body).p[0] < 0.125 else None
+
+
+def test_a_course_goes_on_from_the_gaps_other_end_where_a_middle_stone_does_not_stand():
+    """Where no middle stone stands against its left-hand neighbour, the course goes on from
+    the gap's other end: the next stone is laid against the right corner."""
+    from drystack.walls.mason import MasonConfig, MasonPlanner
+
+    stones = [box(0.05 + 0.003 * (i % 3), 0.05, 0.03, f"b{i}") for i in range(8)]
+    wall = Wall(length_m=0.26, courses=1)
+    config = MasonConfig(choices=2, course_retries=0)
+    plan = MasonPlanner(stones, wall, config, seed=1, checks=[_NoLeftMiddle()]).plan()
+    corners = [s.features["x_range_m"] for s in plan.steps if s.role == "corner"]
+    middles = [s.features["x_range_m"] for s in plan.steps if s.role == "middle"]
+    assert len(corners) == 2 and middles, "both corners, and a middle stone after all"
+    right = max(corners, key=lambda span: span[0])
+    assert any(right[0] - m[1] < 0.01 for m in middles), "laid against the right corner"
+    refused = [s for s in plan.steps if 0.06 < s.pose.p[0] < 0.125]
+    assert not refused, "none where the check refuses stones"

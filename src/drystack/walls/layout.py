@@ -189,7 +189,7 @@ class LayoutConfig:
 
     joint_m: float = 0.002
     """Width of a joint between neighbours, m."""
-    bond_m: float = 0.02
+    bond_m: float = 0.025
     """Joints this far or farther along the wall from every joint below cost nothing, m."""
     max_width_m: float = 0.1
     """Widest a stone may lie across the wall, m (the planner sets it from the wall)."""

@@ -338,14 +338,19 @@ class MasonPlanner:
             if left is None:
                 return
             right = (wall.x1_m + cfg.joint_m, wall.x1_m + cfg.joint_m)
-        # from the left corner toward the right; without one, from the right corner back
+        # from the left corner toward the right (without one, from the right corner back);
+        # where a stone stands at neither try, on from the gap's other end
         side = "gap" if left is not None else "back"
+        turned = side == "back"
         start, end = reach, right[0]
         while end - start > self._shortest():
             self._report(f"course {course + 1}: middle")
             placed = self._place(course, "middle", start, end, side)
             if placed is None:
-                break
+                if turned:
+                    break
+                side, turned = "back", True
+                continue
             if side == "gap":
                 start = placed[1]
             else:
