@@ -2,9 +2,10 @@
 several, every commit checked as the finished wall will be.
 
 Algorithm 2's order stays (course by course, the two corner stones first, then the middle from
-one end until the course closes; from the right end back where no left corner stands), and Algorithm 1 still decides where a stone comes to rest
-(released in PyBullet and kept only where it stays). What differs from the paper's greedy
-placement:
+one end until the course closes; from the gap's other end where no middle stone stands, and
+from the right corner back where no left corner stands), and Algorithm 1 still decides where a
+stone comes to rest (released in PyBullet and kept only where it stays). What differs from
+the paper's greedy placement:
 
 - the pile is graded into courses by thickness (:func:`graded`), thickest low;
 - each course is first laid out along the wall (:mod:`drystack.walls.layout`): which stones,
@@ -22,7 +23,8 @@ placement:
   same structure); the finished plan is trimmed until it verifies.
 
 Placed stones are never stepped between placements (candidates settle in runs restored after
-each, commits are checked in copies), so the planning world always holds the plan's poses. ``docs/walls.md`` says what each of these bought.
+each, commits are checked in copies), so the planning world always holds the plan's poses.
+``docs/walls.md`` says what each of these bought.
 """
 
 from __future__ import annotations
@@ -450,10 +452,11 @@ class MasonPlanner:
     ) -> tuple[float, float] | None:
         """Lay one stone between ``start`` and ``end`` along the wall (``side``: ``left``
         corner at ``start``, ``right`` corner at ``end``, or the next stone of the ``gap``
-        from ``start``, or laid ``back`` from ``end``); its extent along the wall, or None where none stays and stands. Where
-        no stone of the first releases stays and stands, the same layouts' stones are released
-        once more ``second_try_m`` farther in from the wall's end or the neighbour (a mason sets
-        a stone a little in rather than leave the course short)."""
+        from ``start``, or laid ``back`` from ``end``); its extent along the wall, or None
+        where none stays and stands. Where no stone of the first releases stays and stands, the
+        same layouts' stones are released once more ``second_try_m`` farther in from the
+        wall's end or the neighbour (a mason sets a stone a little in rather than leave the
+        course short)."""
         record = Placement(course, role)
         self.placements.append(record)
         layouts = self._layouts(start, end, side)
