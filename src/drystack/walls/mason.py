@@ -442,9 +442,8 @@ class MasonPlanner:
             )
             if not lay_out.slots:
                 break
-            pick = lay_out.slots[-1] if side in ("right", "back") else lay_out.slots[0]
             out.append(lay_out)
-            used.add(pick.lay.stone.id)
+            used.add(_side_slot(lay_out, side).lay.stone.id)
         return out
 
     def _place(
@@ -485,8 +484,7 @@ class MasonPlanner:
         wall, cfg = self.wall, self.layout_config
         candidates: list[_Candidate] = []
         for lay_out in layouts:
-            slot = lay_out.slots[-1] if side in ("right", "back") else lay_out.slots[0]
-            lay = slot.lay
+            lay = _side_slot(lay_out, side).lay
             if side == "left":
                 x = wall.x0_m - lay.x_lo_m + further
                 shifts = list(self.config.insets_m)
@@ -680,6 +678,12 @@ class MasonPlanner:
             steps=[*self.steps, step],
             seed=self.seed,
         )
+
+
+def _side_slot(lay_out: Layout, side: str):
+    """The slot of ``lay_out`` a placement on ``side`` lays: the last laid from the right
+    (``right``, ``back``), else the first."""
+    return lay_out.slots[-1] if side in ("right", "back") else lay_out.slots[0]
 
 
 def _bearing_slope(fp: FeasiblePose) -> float:
