@@ -386,3 +386,43 @@ def test_a_course_goes_on_from_the_gaps_other_end_where_a_middle_stone_does_not_
     assert any(right[0] - m[1] < 0.01 for m in middles), "laid against the right corner"
     refused = [s for s in plan.steps if 0.06 < s.pose.p[0] < 0.125]
     assert not refused, "none where the check refuses stones"
+
+
+class _FirstBedRefused:
+    """A commit check refusing every stone of the second course laid on the first bed the
+    first course left (as a course that does not close on its bed)."""
+
+    name = "first bed"
+
+    def __init__(self):
+        self.first: frozenset | None = None
+
+    def failure(self, context) -> str | None:
+        if context.world.pose(context.body).p[2] < 0.03:  # a stone of the first course
+            return None
+        bed = frozenset(
+            (p.stone_id, tuple(np.round(p.com, 4)))
+            for p in context.placed.values()
+            if p.course == 0
+        )
+        if self.first is None:
+            self.first = bed
+        return self.name if bed == self.first else None
+
+
+def test_a_course_that_does_not_close_on_its_bed_is_laid_on_another():
+    """A course left short after its retries: the course below is laid again, differently,
+    and the course on the bed that one leaves."""
+    from drystack.walls.mason import MasonConfig, MasonPlanner
+
+    stones = [box(0.05 + 0.003 * (i % 3), 0.05, 0.03, f"b{i}") for i in range(12)]
+    wall = Wall(length_m=0.2, courses=2)
+    check = _FirstBedRefused()
+    plan = MasonPlanner(
+        stones, wall, MasonConfig(choices=2, course_retries=0), seed=1, checks=[check]
+    ).plan()
+    second = [s for s in plan.steps if s.course == 1]
+    assert second, "the second course is laid, on a bed the first course left another time"
+    first = frozenset((s.stone, tuple(np.round(s.pose.p, 4))) for s in plan.steps if s.course == 0)
+    assert check.first is not None and first != check.first, "on another bed"
+    assert any(r.get("relay") for r in plan.metrics["course_retries"])

@@ -77,6 +77,9 @@ class MasonConfig:
     """Cost per course of laying a stone graded for a higher course (a third: lower), m."""
     course_retries: int = 2
     """Times a short course is laid again, with random costs."""
+    relays: int = 2
+    """Times the course below a course left short after its retries is laid again (with random
+    costs), and then that course, while either is short."""
     retry_bias_m: float = 0.006
     """S.d. of a retry's random cost per stone, m."""
     max_opening_m: float = 0.03

@@ -20,7 +20,8 @@ the paper's greedy placement:
   toward either face, and, rebuilt from the plan alone (as ``drystack verify`` rebuilds it),
   survives the shake a finished wall is judged by;
 - a course left short is laid again (the engine is not asked again what it answered on the
-  same structure); the finished plan is trimmed until it verifies.
+  same structure), and where it stays short the course below is laid again and it on that;
+  the finished plan is trimmed until it verifies.
 
 Placed stones are never stepped between placements (candidates settle in runs restored after
 each, commits are checked in copies), so the planning world always holds the plan's poses.
@@ -207,13 +208,17 @@ class MasonPlanner:
     def _plan_courses(self) -> None:
         """Algorithm 2's courses. A course left short (:meth:`_course_score`) is laid again
         from where it began, each stone's cost in the layout moved at random
-        (``retry_bias_m`` s.d.), up to ``course_retries`` times, and the best attempt kept."""
+        (``retry_bias_m`` s.d.), up to ``course_retries`` times, and the best attempt kept;
+        one still short is laid again on another bed (:meth:`_relay`)."""
         wall = self.wall
         self.bias: dict[str, float] = {}
         self.notes: dict[int, list[str]] = {}
         course = 0
+        starts: dict[int, _Saved] = {}
         while course < wall.courses:
-            self._lay_course(course)
+            starts[course] = self._save()
+            if not self._lay_course(course) and course > 0:
+                self._relay(course, starts[course - 1])
             if not any(p.course == course for p in self.placed.values()):
                 break
             course += 1
@@ -243,9 +248,35 @@ class MasonPlanner:
                 f"stand {cfg.verify_s:g} s rebuilt)"
             )
 
-    def _lay_course(self, course: int) -> bool:
-        """Lay ``course``, and again with random costs up to ``course_retries`` more times
-        while it is short; leaves the best attempt in place and says whether it is complete."""
+    def _relay(self, course: int, start: _Saved) -> None:
+        """Lay the course below ``course`` again from ``start`` (where it began) with random
+        costs, then ``course`` on the bed it leaves (unless the course below, complete before,
+        is short), up to ``relays`` times while either is short, and keep the best pair: a
+        course that does not close on its bed may close on another."""
+        best = (self._pair_score(course), self._save())
+        for _ in range(self.config.relays):
+            self._restore(start)
+            if not self._lay_course(course - 1, shuffled=True) and best[0][1]:
+                continue  # the course below was complete, and is not: no better pair
+            self._lay_course(course)
+            score = self._pair_score(course)
+            self.retries.append({"course": course, "relay": True, "score": list(score)})
+            if score > best[0]:
+                best = (score, self._save())
+            if score[0]:
+                break
+        self._restore(best[1])
+
+    def _pair_score(self, course: int) -> tuple:
+        """(both complete, the course below complete, then :meth:`_course_score` of
+        ``course`` and of the course below) of a course and the one below it."""
+        below, here = self._course_score(course - 1), self._course_score(course)
+        return (below[0] and here[0], below[0], *here, *below)
+
+    def _lay_course(self, course: int, shuffled: bool = False) -> bool:
+        """Lay ``course`` (with random costs from the first attempt where ``shuffled``), and
+        again with random costs up to ``course_retries`` more times while it is short; leaves
+        the best attempt in place and says whether it is complete."""
         cfg = self.config
         start = self._save()
         self._runs.clear()  # what another course met does not come again
@@ -255,7 +286,7 @@ class MasonPlanner:
         for attempt in range(cfg.course_retries + 1):
             if attempt:
                 self._restore(start)
-            if attempt:
+            if attempt or shuffled:
                 self.bias = {
                     s.id: float(self.rng.normal(0.0, cfg.retry_bias_m)) for s in self.stones
                 }
