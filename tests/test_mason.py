@@ -294,19 +294,23 @@ class _NoMiddle:
 
 
 def test_a_course_laid_again_asks_the_engine_nothing_twice_and_plans_the_same(monkeypatch):
-    """A course left short is laid again from the same structure: its releases and commit
-    checks there are answered from what the engine said the first time, and the plan is the
-    one the engine, asked every time, gives."""
+    """A course left short is laid again from the same structure (and the course below it,
+    for another bed): its releases and commit checks there are answered from what the engine
+    said the first time, and the plan is the one the engine, asked every time, gives."""
     from drystack.walls import mason
 
     class Forget(dict):
         def __setitem__(self, key, value):
             pass
 
+    class Forgotten(dict):
+        def setdefault(self, key, default=None):
+            return Forget(), Forget()
+
     class Forgetful(mason.MasonPlanner):
         def __init__(self, *args, **kwargs):
             super().__init__(*args, **kwargs)
-            self._runs, self._failures = Forget(), Forget()
+            self._memo = Forgotten()
 
     sent: list = []
     real = mason.evaluate_starts

@@ -126,9 +126,11 @@ class MasonPlanner:
         self.checks = mason_checks(config) if checks is None else list(checks)
         # What a release or a commit check found, by the world's state it started from: a
         # course laid again meets the same structures as it did before, and the engine answers
-        # alike from a like state (World.refresh), so it is not asked twice (kept per course).
+        # alike from a like state (World.refresh), so it is not asked twice (kept per course while
+        # it may be laid again).
         self._runs: dict[tuple, FeasibleRun] = {}
         self._failures: dict[Snapshot, str | None] = {}
+        self._memo: dict[int, tuple[dict, dict]] = {}  # the two, per course still to be laid
         self.max_width_m = wall.thickness_m + 2 * wall.overhang_m
         self.layout_config = replace(config.layout, max_width_m=self.max_width_m)
 
@@ -222,6 +224,7 @@ class MasonPlanner:
             if not any(p.course == course for p in self.placed.values()):
                 break
             course += 1
+            self._memo.pop(course - 2, None)  # laid again no more
         self.shortfalls = [m for c in sorted(self.notes) for m in self.notes[c]]
 
     def _trim_to_verify(self) -> None:
@@ -279,8 +282,7 @@ class MasonPlanner:
         the best attempt in place and says whether it is complete."""
         cfg = self.config
         start = self._save()
-        self._runs.clear()  # what another course met does not come again
-        self._failures.clear()
+        self._runs, self._failures = self._memo.setdefault(course, ({}, {}))
         best: tuple[tuple, _Saved] | None = None
         latest = True
         for attempt in range(cfg.course_retries + 1):
